@@ -1,0 +1,34 @@
+# Set-up and entry points. Every target creates .venv when it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+# The pinned CPU build of torch, installed before the project so pip never fetches a CUDA build.
+# Override with e.g. `make test TORCH_SPEC="torch==2.5.1"` or TORCH_SPEC= to skip.
+TORCH_SPEC ?= torch==2.13.0
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv demo test train bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	if [ -n "$(TORCH_SPEC)" ]; then $(PY) -m pip install --quiet "$(TORCH_SPEC)"; fi
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/hybridplan demo --out demo_plan.png
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+train: $(STAMP)
+	$(PY) scripts/train_checkpoints.py
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV)

@@ -1,0 +1,158 @@
+"""Comfort quantities of a dense trajectory and the EPDMS history-comfort (HC) bounds.
+
+NAVSIM's HC metric differentiates the ego states with Savitzky-Golay filters
+(`scipy.signal.savgol_filter`, default ``mode="interp"``, window clipped to the series length):
+
+* acceleration, body frame: window 8, order 2 (smoothing, no derivative);
+* jerk: first derivative of that filtered acceleration, window 15, order 2 (longitudinal jerk
+  from the longitudinal acceleration, jerk magnitude from the acceleration magnitude);
+* yaw rate: first derivative of the unwrapped heading, window 5, order 2;
+* yaw acceleration: second derivative of the unwrapped heading, window 5, order 3.
+
+Here the states are (x, y, heading) poses only, so the raw acceleration comes from positions:
+velocity ``v = np.gradient(xy, dt)`` and acceleration ``a = np.gradient(v, dt)`` (world frame),
+projected on the body axes of each pose's heading, ``a_lon = a·(cos ψ, sin ψ)`` and
+``a_lat = a·(-sin ψ, cos ψ)``, then filtered as above. Every step is linear in the positions,
+so the filters are applied as cached matrices built by `savgol_filter` itself (same numbers,
+about 20x faster on 41 samples than calling the filter each time).
+
+HC is met when every value is strictly inside its bound. The scorer prepends the ego history
+before calling `comfort_metrics`; the smoother checks its own 41 states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from functools import lru_cache
+from typing import Mapping
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+__all__ = [
+    "ComfortBounds",
+    "comfort_series",
+    "comfort_metrics",
+    "comfort_violations",
+    "within_comfort",
+]
+
+ACCEL_WINDOW, ACCEL_ORDER = 8, 2
+JERK_WINDOW, JERK_ORDER = 15, 2
+YAW_RATE_WINDOW, YAW_RATE_ORDER = 5, 2
+YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER = 5, 3
+MIN_SAMPLES = YAW_ACCEL_ORDER + 1
+"""Fewest samples for which every filter is defined (window clipped to the length > order)."""
+
+
+@dataclass(frozen=True)
+class ComfortBounds:
+    """EPDMS HC bounds (NAVSIM v2 defaults). Values must stay strictly inside."""
+
+    lon_accel_min_mps2: float = -4.05
+    lon_accel_max_mps2: float = 2.40
+    lat_accel_mps2: float = 4.89
+    jerk_mps3: float = 8.37
+    lon_jerk_mps3: float = 4.13
+    yaw_rate_radps: float = 0.95
+    yaw_accel_radps2: float = 1.93
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not np.isfinite(value) or (value <= 0) != (f.name == "lon_accel_min_mps2"):
+                sign = "< 0" if f.name == "lon_accel_min_mps2" else "> 0"
+                raise ValueError(f"ComfortBounds.{f.name}: must be finite and {sign}, got {value!r}")
+
+    def scaled(self, factor: float) -> "ComfortBounds":
+        """Every bound multiplied by `factor` in (0, 1]: the margin a planner keeps."""
+        if not 0.0 < factor <= 1.0:
+            raise ValueError(f"factor: must be in (0, 1], got {factor!r}")
+        return replace(self, **{f.name: getattr(self, f.name) * factor for f in fields(self)})
+
+
+@lru_cache(maxsize=64)
+def _savgol_matrix(n: int, window: int, order: int, deriv: int, dt_s: float) -> np.ndarray:
+    """The (n, n) matrix M with ``M @ x == savgol_filter(x, ...)`` for every series x of length n."""
+    window = min(window, n)
+    matrix = savgol_filter(np.eye(n), window, order, deriv=deriv, delta=dt_s, axis=0)
+    matrix.setflags(write=False)
+    return matrix
+
+
+def _check_inputs(xy_m, heading_rad, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    xy = np.asarray(xy_m, dtype=np.float64)
+    heading = np.asarray(heading_rad, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"xy_m: expected shape (N, 2), got {xy.shape}")
+    if heading.shape != (len(xy),):
+        raise ValueError(f"heading_rad: expected shape ({len(xy)},), got {heading.shape}")
+    if len(xy) < MIN_SAMPLES:
+        raise ValueError(f"xy_m: need at least {MIN_SAMPLES} samples, got {len(xy)}")
+    if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(heading))):
+        raise ValueError("xy_m, heading_rad: contain NaN or infinite values")
+    if not (np.isfinite(dt_s) and dt_s > 0):
+        raise ValueError(f"dt_s: must be finite and > 0, got {dt_s!r}")
+    return xy, heading
+
+
+def comfort_series(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> dict[str, np.ndarray]:
+    """Per-sample comfort quantities of poses sampled every `dt_s` seconds.
+
+    Returns arrays of length N: ``lon_accel_mps2``, ``lat_accel_mps2``, ``jerk_mps3`` (time
+    derivative of the acceleration magnitude), ``lon_jerk_mps3``, ``yaw_rate_radps``,
+    ``yaw_accel_radps2``.
+    """
+    xy, heading = _check_inputs(xy_m, heading_rad, dt_s)
+    n, dt_s = len(xy), float(dt_s)
+    accel_xy = np.gradient(np.gradient(xy, dt_s, axis=0), dt_s, axis=0)
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    lon_raw = cos_h * accel_xy[:, 0] + sin_h * accel_xy[:, 1]
+    lat_raw = -sin_h * accel_xy[:, 0] + cos_h * accel_xy[:, 1]
+    smooth = _savgol_matrix(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s)
+    jerk = _savgol_matrix(n, JERK_WINDOW, JERK_ORDER, 1, dt_s)
+    lon_accel = smooth @ lon_raw
+    accel_norm = smooth @ np.hypot(lon_raw, lat_raw)
+    unwrapped = np.unwrap(heading)
+    return {
+        "lon_accel_mps2": lon_accel,
+        "lat_accel_mps2": smooth @ lat_raw,
+        "jerk_mps3": jerk @ accel_norm,
+        "lon_jerk_mps3": jerk @ lon_accel,
+        "yaw_rate_radps": _savgol_matrix(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s) @ unwrapped,
+        "yaw_accel_radps2": _savgol_matrix(n, YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER, 2, dt_s) @ unwrapped,
+    }
+
+
+def comfort_metrics(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> dict[str, float]:
+    """Extreme value of each comfort quantity (see `comfort_series`), the numbers HC checks.
+
+    Keys: ``lon_accel_min_mps2``, ``lon_accel_max_mps2`` and the largest absolute values
+    ``lat_accel_mps2``, ``jerk_mps3``, ``lon_jerk_mps3``, ``yaw_rate_radps``, ``yaw_accel_radps2``.
+    """
+    series = comfort_series(xy_m, heading_rad, dt_s)
+    metrics = {
+        "lon_accel_min_mps2": float(series["lon_accel_mps2"].min()),
+        "lon_accel_max_mps2": float(series["lon_accel_mps2"].max()),
+    }
+    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+        metrics[name] = float(np.abs(series[name]).max())
+    return metrics
+
+
+def comfort_violations(metrics: Mapping[str, float], bounds: ComfortBounds = ComfortBounds()) -> list[str]:
+    """Names of the metrics (keys of `comfort_metrics`) that are not strictly inside `bounds`."""
+    bad = []
+    if not metrics["lon_accel_min_mps2"] > bounds.lon_accel_min_mps2:
+        bad.append("lon_accel_min_mps2")
+    if not metrics["lon_accel_max_mps2"] < bounds.lon_accel_max_mps2:
+        bad.append("lon_accel_max_mps2")
+    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+        if not metrics[name] < getattr(bounds, name):
+            bad.append(name)
+    return bad
+
+
+def within_comfort(metrics: Mapping[str, float], bounds: ComfortBounds = ComfortBounds()) -> bool:
+    """True when every metric is strictly inside `bounds` (the HC metric scores 1)."""
+    return not comfort_violations(metrics, bounds)
