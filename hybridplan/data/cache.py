@@ -12,7 +12,7 @@ import csv
 import hashlib
 import json
 import pickle
-from collections import OrderedDict, defaultdict
+from collections import Counter, OrderedDict, defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from hybridplan.data.commonroad import (DataError, LoadReport, ScenarioRecord, build_scene, iter_files,
-                                        parse_commonroad, previous_scene, record_report)
+                                        parse_commonroad, previous_scene, record_report, skip_reason)
 from hybridplan.data.config import DataConfig
 from hybridplan.scene import Scene
 
@@ -37,12 +37,24 @@ class SampleRow:
     split: str
 
 
-def _parse_one(args) -> tuple[str, ScenarioRecord | None, str | None]:
+def _parse_one(args) -> tuple[str, ScenarioRecord | None, str | None, Counter]:
+    """Parse a file and keep only the samples that build, counting the others by reason."""
     path, cfg_dict = args
+    config = DataConfig(**cfg_dict)
     try:
-        return str(path), parse_commonroad(path, DataConfig(**cfg_dict)), None
+        record = parse_commonroad(path, config)
     except DataError as exc:
-        return str(path), None, str(exc)
+        return str(path), None, str(exc), Counter()
+    rejected: Counter = Counter()
+    kept = []
+    for spec in record.samples:
+        try:
+            build_scene(record, spec.ego_id, spec.t0_step, config)
+            kept.append(spec)
+        except DataError as exc:
+            rejected[skip_reason(str(exc))] += 1
+    record.samples = kept
+    return str(path), record, None, rejected
 
 
 def _family(map_name: str) -> str:
@@ -102,13 +114,14 @@ def build_cache(source: str | Path, out: str | Path, config: DataConfig | None =
                                 desc="parse", unit="file"))
     else:
         results = [_parse_one(j) for j in tqdm(jobs, disable=not progress, desc="parse", unit="file")]
-    for path, record, error in results:
+    for path, record, error, rejected in results:
         if record is None:
             report.files_skipped["unreadable"] += 1
             report.errors[Path(path).name] = error
             continue
         rep = record_report(record)
         rep.samples = len(record.samples)
+        rep.samples_skipped.update(rejected)
         report.merge(rep)
         records[record.stem] = record
         with open(out / "records" / f"{record.stem}.pkl", "wb") as fh:

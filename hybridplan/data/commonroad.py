@@ -401,11 +401,11 @@ def scenes_from_record(record: ScenarioRecord, config: DataConfig, report: LoadR
         try:
             scenes.append(build_scene(record, spec.ego_id, spec.t0_step, config))
         except DataError as exc:
-            report.samples_skipped[_reason(str(exc))] += 1
+            report.samples_skipped[skip_reason(str(exc))] += 1
     return scenes
 
 
-def _reason(message: str) -> str:
+def skip_reason(message: str) -> str:
     for key in ("no lanelet within", "lies on no lanelet", "not recorded"):
         if key in message:
             return key.replace(" ", "_")

@@ -1,0 +1,193 @@
+"""`hybridplan` command line: thin wrappers over the Python API (parse, call, print).
+
+Errors the user can fix (bad file, bad config key, missing checkpoint) print one line naming the
+culprit and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hybridplan.config import ConfigError, default_data_dir
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from hybridplan.data import DataError
+    from hybridplan.scene import SceneValidationError
+
+    errors: list[type[BaseException]] = [ConfigError, DataError, SceneValidationError, FileNotFoundError]
+    try:
+        from hybridplan.model import CheckpointError
+
+        errors.append(CheckpointError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _cmd_data_build(args) -> int:
+    import time
+
+    from hybridplan.config import load_config
+    from hybridplan.data.cache import build_cache
+    from hybridplan.data.config import DataConfig
+
+    cfg = load_config(DataConfig, args.config, args.overrides)
+    t0 = time.perf_counter()
+    summary = build_cache(args.source, args.out, cfg, workers=args.workers, progress=not args.quiet)
+    rep = summary["report"]
+    print(f"built {args.out} in {time.perf_counter() - t0:.1f} s: {summary['samples']} samples "
+          f"({', '.join(f'{k} {v}' for k, v in summary['samples_per_split'].items())})")
+    print(f"files read {rep['files_read']}; files skipped {rep['files_skipped'] or 'none'}; "
+          f"obstacles skipped {rep['obstacles_skipped'] or 'none'}; samples skipped {rep['samples_skipped'] or 'none'}")
+    for name, err in rep["errors"].items():
+        print(f"  unreadable: {err}")
+    return 0
+
+
+def _load_one_scene(scenario: str, index: int, data_config: str | None = None):
+    from hybridplan.data import DataError, load_commonroad
+
+    scenes = load_commonroad(scenario, data_config)
+    if not scenes:
+        raise DataError(f"{scenario}: no samples ({scenes.report})")
+    if not 0 <= index < len(scenes):
+        raise DataError(f"{scenario}: --index {index} out of range (file has {len(scenes)} samples)")
+    return scenes[index], len(scenes)
+
+
+def _cmd_plot_scene(args) -> int:
+    from hybridplan.viz import save_scene_figure
+
+    scene, n = _load_one_scene(args.scenario, args.index)
+    out = save_scene_figure(scene, args.out, title=f"{scene.scene_id}  command={scene.command.name}")
+    print(f"wrote {out} (sample {args.index} of {n}; {len(scene.agents)} agents, {len(scene.map.lanes)} lanes)")
+    return 0
+
+
+def _cmd_train(args) -> int:
+    from hybridplan.model.train import main as train_main
+
+    return train_main(args.train_args)
+
+
+def _cmd_plan(args) -> int:
+    from hybridplan.planner import HybridPlanner, format_score_table
+    from hybridplan.planner_viz import save_plan_figure
+
+    scene, _ = _load_one_scene(args.scenario, args.index)
+    planner = HybridPlanner.from_config(args.config, overrides=args.overrides)
+    result = planner.plan(scene)
+    print(format_score_table(result))
+    out = save_plan_figure(scene, result, args.out, static_anchors_xyh=planner.static_anchors_xyh)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from hybridplan.planner import HybridPlanner, format_score_table
+    from hybridplan.planner_viz import save_plan_figure
+
+    data = Path(args.data) if args.data else default_data_dir()
+    planner = HybridPlanner.from_config(args.config, overrides=args.overrides)
+    if data.is_dir():
+        from hybridplan.data import load_commonroad
+
+        scenes = load_commonroad(data / args.scenario)
+        scene = scenes[min(args.index, len(scenes) - 1)]
+        origin = f"real scene {scene.scene_id}"
+    else:
+        from hybridplan.data.synthetic import junction_crossing
+
+        scene = junction_crossing()
+        origin = f"synthetic scene ({data} not found)"
+    result = planner.plan(scene)
+    print(f"demo: {origin}")
+    print(format_score_table(result))
+    out = save_plan_figure(scene, result, args.out, static_anchors_xyh=planner.static_anchors_xyh)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from hybridplan.planner import stage_latency_report
+
+    print(stage_latency_report(args.data or str(default_data_dir()), n_scenes=args.scenes, config=args.config))
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from hybridplan.eval.cli import run_eval
+
+    return run_eval(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hybridplan", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
+    b = data.add_parser("build", help="convert a folder of CommonRoad files into a dataset cache")
+    b.add_argument("--source", required=True, help="CommonRoad XML file or folder")
+    b.add_argument("--out", required=True, help="cache folder to write")
+    b.add_argument("--workers", type=int, default=2)
+    b.add_argument("--config", default=None, help="data config YAML (default: built-in defaults = configs/data.yaml)")
+    b.add_argument("--quiet", action="store_true")
+    b.add_argument("overrides", nargs="*", help="key=value config overrides")
+    b.set_defaults(func=_cmd_data_build)
+
+    ps = sub.add_parser("plot-scene", help="draw a scenario sample: map, agents, ego history and future")
+    ps.add_argument("--scenario", required=True)
+    ps.add_argument("--index", type=int, default=0)
+    ps.add_argument("--out", default="scene.png")
+    ps.set_defaults(func=_cmd_plot_scene)
+
+    tr = sub.add_parser("train", help="train an AnchDrive model (see hybridplan.model.train)", add_help=False)
+    tr.add_argument("train_args", nargs=argparse.REMAINDER)
+    tr.set_defaults(func=_cmd_train)
+
+    pl = sub.add_parser("plan", help="plan one scenario sample and draw the Figure 2 view")
+    pl.add_argument("--scenario", required=True)
+    pl.add_argument("--index", type=int, default=0)
+    pl.add_argument("--config", default=None, help="planner config YAML (default configs/planner.yaml)")
+    pl.add_argument("--out", default="plan.png")
+    pl.add_argument("overrides", nargs="*", help="key=value config overrides")
+    pl.set_defaults(func=_cmd_plan)
+
+    de = sub.add_parser("demo", help="plan a scene with the shipped model and write the figure")
+    de.add_argument("--data", default=None, help="CommonRoad folder (default $HYBRIDPLAN_DATA or ../shared/data)")
+    de.add_argument("--scenario", default="USA_US101-22_1_T-1.xml")
+    de.add_argument("--index", type=int, default=10)
+    de.add_argument("--config", default=None)
+    de.add_argument("--out", default="demo_plan.png")
+    de.add_argument("overrides", nargs="*")
+    de.set_defaults(func=_cmd_demo)
+
+    be = sub.add_parser("bench", help="print the latency of each planner stage")
+    be.add_argument("--data", default=None)
+    be.add_argument("--scenes", type=int, default=50)
+    be.add_argument("--config", default=None)
+    be.set_defaults(func=_cmd_bench)
+
+    ev = sub.add_parser("eval", help="EPDMS evaluation of planners (Table 1 layout)")
+    from hybridplan.eval.cli import add_eval_arguments
+
+    add_eval_arguments(ev)
+    ev.set_defaults(func=_cmd_eval)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except _user_errors() as exc:
+        print(f"hybridplan: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
