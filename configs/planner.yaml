@@ -1,0 +1,24 @@
+# HybridPlanner (hybridplan.planner.PlannerConfig). Paths are relative to the project root.
+model:                      # AnchDrive proposals; off -> PDM-Closed proposals
+  enabled: true
+  checkpoint: checkpoints/anchdrive.pt
+  denoising_steps: null     # null = the checkpoint's default (2)
+  device: cpu
+  seed: 0
+scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)
+  enabled: true
+  config: configs/scoring.yaml
+ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confidence * model score
+  EP: 5.0
+  TTC: 5.0
+  LK: 2.0
+  HC: 2.0
+  EC: 2.0
+  confidence: 0.3
+  gates: [NC, DAC, DDC, TLC]
+smoother:                   # OSQP comfort smoother on the winner
+  enabled: true
+  config: configs/solver.yaml
+  recheck: true             # score the smoothed plan again; keep the raw winner if it got worse
+fallback:
+  pdm_closed: true

@@ -1,0 +1,299 @@
+"""`HybridPlanner`: AnchDrive proposals → EPDMS ranking → OSQP comfort smoothing → re-check → plan.
+
+Every stage can be switched off in `configs/planner.yaml`, so the baselines and ablations are
+configs, not code forks. `plan` never raises for a valid `Scene`: a failing stage falls back
+and the result says which fallback fired.
+
+Ranking score of candidate i (weights in `ranking`)::
+
+    r_i = Π_{m ∈ gates} m_i · Σ_m w_m m_i / Σ_m w_m  +  w_conf · confidence_i
+
+with the gates NC, DAC, DDC, TLC and the weighted sub-scores EP, TTC, LK, HC, EC of the rank-mode
+scorer (forecasts from the t0 boxes, route from the command), and the model's confidence.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+from pydantic import Field
+
+from hybridplan.config import CONFIG_DIR, StrictModel, load_config
+from hybridplan.scene import Scene
+
+PROJECT_ROOT = CONFIG_DIR.parent
+GATES = ("NC", "DAC", "DDC", "TLC")
+WEIGHTED = ("EP", "TTC", "LK", "HC", "EC")
+
+
+class ModelStage(StrictModel):
+    enabled: bool = True
+    checkpoint: str = "checkpoints/anchdrive.pt"
+    denoising_steps: int | None = Field(None, ge=1, le=5)
+    device: str = "cpu"
+    seed: int = 0
+
+
+class ScorerStage(StrictModel):
+    enabled: bool = True
+    config: str = "configs/scoring.yaml"
+
+
+class RankingWeights(StrictModel):
+    EP: float = Field(5.0, ge=0)
+    TTC: float = Field(5.0, ge=0)
+    LK: float = Field(2.0, ge=0)
+    HC: float = Field(2.0, ge=0)
+    EC: float = Field(2.0, ge=0)
+    confidence: float = Field(0.3, ge=0)
+    gates: list[str] = Field(default_factory=lambda: list(GATES))
+
+
+class SmootherStage(StrictModel):
+    enabled: bool = True
+    config: str = "configs/solver.yaml"
+    recheck: bool = True
+    """Score the smoothed plan again; keep the raw winner when smoothing lowers NC·DAC or the ranking score."""
+
+
+class FallbackStage(StrictModel):
+    pdm_closed: bool = True
+    """Use PDM-Closed proposals when the model is off or fails."""
+
+
+class PlannerConfig(StrictModel):
+    model: ModelStage = Field(default_factory=ModelStage)
+    scorer: ScorerStage = Field(default_factory=ScorerStage)
+    ranking: RankingWeights = Field(default_factory=RankingWeights)
+    smoother: SmootherStage = Field(default_factory=SmootherStage)
+    fallback: FallbackStage = Field(default_factory=FallbackStage)
+
+
+def resolve_path(path: str) -> Path:
+    """Config paths are relative to the project root unless absolute."""
+    p = Path(path)
+    return p if p.is_absolute() else PROJECT_ROOT / p
+
+
+@dataclass
+class PlanResult:
+    """Everything `plan` decided, for inspection and figures. Arrays are in the ego frame at t0."""
+
+    trajectory_xyh: np.ndarray
+    """(8, 3) the output plan: poses at 0.5 s .. 4 s."""
+    raw_trajectory_xyh: np.ndarray
+    """(8, 3) the chosen candidate before smoothing."""
+    candidates_xyh: np.ndarray
+    """(M, 8, 3) every candidate ranked."""
+    anchors_xyh: np.ndarray
+    """(M, 8, 3) the anchor each candidate started from (equal to the candidate for PDM proposals)."""
+    anchor_source: tuple[str, ...]
+    model_scores: np.ndarray
+    sub_scores: dict[str, np.ndarray]
+    ranking_scores: np.ndarray
+    chosen_index: int
+    smoothed: bool
+    fallbacks: list[str] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    unsafe: bool = False
+    """Every candidate failed a gate; the least bad one was taken."""
+    proposal_source: str = "model"
+
+
+class HybridPlanner:
+    """The model → scorer → smoother pipeline. Build with `from_config`."""
+
+    def __init__(self, config: PlannerConfig):
+        self.config = config
+        self.policy = None
+        self.model_error: str | None = None
+        if config.model.enabled:
+            from hybridplan.model import AnchDrivePolicy
+
+            try:
+                self.policy = AnchDrivePolicy.from_checkpoint(
+                    resolve_path(config.model.checkpoint), device=config.model.device,
+                    denoising_steps=config.model.denoising_steps, seed=config.model.seed)
+            except Exception as exc:  # a missing or corrupt checkpoint must not stop planning
+                self.model_error = f"{type(exc).__name__}: {exc}"
+        from hybridplan.scoring import EPDMScorer, ScoringConfig
+
+        scoring_cfg = load_config(ScoringConfig, resolve_path(config.scorer.config))
+        self.scorer = EPDMScorer(scoring_cfg)
+        from hybridplan.scoring.pdm import PDMClosedPlanner
+
+        self.pdm = PDMClosedPlanner(scoring_cfg)
+        self.smoother = None
+        if config.smoother.enabled:
+            from solvers import KinematicSmoother, SolverConfig
+
+            self.smoother = KinematicSmoother(SolverConfig.from_yaml(resolve_path(config.smoother.config)).smoother)
+
+    @classmethod
+    def from_config(cls, source: str | Path | Mapping | None = None,
+                    overrides: Sequence[str] | Mapping | None = None) -> "HybridPlanner":
+        """`source`: a YAML path, a dict, or None for `configs/planner.yaml`; overrides as `key=value`."""
+        if source is None:
+            source = CONFIG_DIR / "planner.yaml"
+        return cls(load_config(PlannerConfig, source, overrides))
+
+    @property
+    def static_anchors_xyh(self) -> np.ndarray | None:
+        return None if self.policy is None else self.policy.static_anchors_xyh
+
+    # ------------------------------------------------------------------------------------
+    def plan(self, scene: Scene) -> PlanResult:
+        return self.plan_batch([scene])[0]
+
+    def plan_batch(self, scenes: Sequence[Scene]) -> list[PlanResult]:
+        """Plan several scenes; the model runs once on the whole batch."""
+        observations = [s.observation() for s in scenes]
+        t0 = time.perf_counter()
+        proposals, model_failure = None, None
+        if self.policy is not None:
+            try:
+                proposals = self.policy.propose_batch(observations)
+            except Exception as exc:
+                model_failure = f"model_failed: {type(exc).__name__}: {exc}"
+        model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))
+        results = []
+        for k, obs in enumerate(observations):
+            fallbacks = []
+            if self.config.model.enabled and self.policy is None:
+                fallbacks.append(f"model_unavailable: {self.model_error}")
+            if model_failure:
+                fallbacks.append(model_failure)
+            props = proposals[k] if proposals is not None else None
+            results.append(self._finish(obs, props, fallbacks, model_ms))
+        return results
+
+    def _finish(self, scene: Scene, props, fallbacks: list[str], model_ms: float) -> PlanResult:
+        timings = {"model": model_ms}
+        t = time.perf_counter()
+        source = "model"
+        if props is not None and _finite(props.trajectories_xyh):
+            cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
+                                            np.asarray(props.scores, dtype=np.float64))
+        else:
+            if props is not None:
+                fallbacks.append("model_output_not_finite")
+            source = "pdm_closed"
+            cands = self.pdm.proposals(scene)
+            anchors, labels, conf = cands, ("pdm",) * len(cands), np.zeros(len(cands))
+            if self.config.model.enabled and not fallbacks:
+                fallbacks.append("model_disabled")
+        timings["proposals"] = (time.perf_counter() - t) * 1e3
+
+        t = time.perf_counter()
+        sub, ranking = self._rank(scene, cands, conf, fallbacks)
+        timings["scoring"] = (time.perf_counter() - t) * 1e3
+        best = int(np.argmax(ranking))
+        gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(cands))
+        unsafe = bool(sub) and not np.any(gate > 0)
+        if unsafe:
+            fallbacks.append("all_candidates_unsafe: least bad candidate taken")
+        raw = np.asarray(cands[best], dtype=np.float64)
+
+        t = time.perf_counter()
+        final, smoothed = self._smooth(scene, raw, sub, ranking[best], conf[best], best, fallbacks)
+        timings["smoothing"] = (time.perf_counter() - t) * 1e3
+        timings["total"] = sum(timings.values())
+        return PlanResult(final, raw, np.asarray(cands), np.asarray(anchors), labels, conf, sub, ranking, best,
+                          smoothed, fallbacks, timings, unsafe, source)
+
+    def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, fallbacks: list[str]):
+        w = self.config.ranking
+        if not self.config.scorer.enabled:
+            return {}, conf.copy()
+        try:
+            table = self.scorer.score(scene, cands, mode="rank")
+        except Exception as exc:
+            fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
+            return {}, conf.copy()
+        sub = table.sub_scores()
+        return sub, self.ranking_score(sub, conf)
+
+    def ranking_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
+        w = self.config.ranking
+        gate = np.prod([sub[g] for g in w.gates], axis=0) if w.gates else np.ones(len(conf))
+        weights = {m: getattr(w, m) for m in WEIGHTED}
+        total = sum(weights.values()) or 1.0
+        weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / total
+        return gate * weighted + w.confidence * conf
+
+    def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
+                fallbacks: list[str]) -> tuple[np.ndarray, bool]:
+        if self.smoother is None:
+            return raw, False
+        from solvers import InitialState
+
+        try:
+            res = self.smoother.smooth(raw, InitialState(max(0.0, scene.ego.speed_mps), scene.ego.accel_mps2, 0.0))
+        except Exception as exc:
+            fallbacks.append(f"smoother_failed: {type(exc).__name__}: {exc}")
+            return raw, False
+        if not res.success:
+            fallbacks.append(f"smoother_failed: {res.status.value}; raw winner kept")
+            return raw, False
+        out = np.asarray(res.xyh, dtype=np.float64)
+        if self.config.smoother.recheck and sub and self.config.scorer.enabled:
+            try:
+                check = self.scorer.score(scene, out[None], mode="rank").sub_scores()
+            except Exception as exc:
+                fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
+                return raw, False
+            safe_raw = sub["NC"][best] * sub["DAC"][best]
+            safe_new = check["NC"][0] * check["DAC"][0]
+            new_rank = self.ranking_score(check, np.array([raw_conf]))[0]
+            if safe_new < safe_raw or new_rank < raw_rank - 1e-9:
+                fallbacks.append("smoothing_rejected: the re-check scored it worse; raw winner kept")
+                return raw, False
+        return out, True
+
+
+def _finite(x) -> bool:
+    return x is not None and bool(np.all(np.isfinite(np.asarray(x))))
+
+
+def format_score_table(result: PlanResult, top: int = 10) -> str:
+    """The candidates' sub-scores as a text table, best-ranked first."""
+    cols = [c for c in (*GATES, *WEIGHTED, "EPDMS") if c in result.sub_scores]
+    head = f"{'#':>3} {'source':<8} {'conf':>5} " + " ".join(f"{c:>5}" for c in cols) + f" {'rank':>6}"
+    lines = [head, "-" * len(head)]
+    order = np.argsort(-result.ranking_scores)[:top]
+    for i in order:
+        mark = "*" if i == result.chosen_index else " "
+        vals = " ".join(f"{result.sub_scores[c][i]:5.2f}" for c in cols)
+        lines.append(f"{i:>2}{mark} {result.anchor_source[i]:<8} {result.model_scores[i]:5.2f} {vals} "
+                     f"{result.ranking_scores[i]:6.3f}")
+    lines.append(f"chosen #{result.chosen_index} ({result.anchor_source[result.chosen_index]}), "
+                 f"smoothed={result.smoothed}, proposals={result.proposal_source}, "
+                 f"fallbacks={result.fallbacks or 'none'}")
+    lines.append("timings ms: " + ", ".join(f"{k} {v:.2f}" for k, v in result.timings_ms.items()))
+    return "\n".join(lines)
+
+
+def stage_latency_report(data: str, n_scenes: int = 50, config=None) -> str:
+    """Median and p95 latency per stage of `plan()` over real scenes from `data` (a file or folder)."""
+    from hybridplan.data import load_commonroad
+
+    path = Path(data)
+    files = sorted(path.glob("*.xml")) if path.is_dir() else [path]
+    scenes: list[Scene] = []
+    for f in files[:: max(1, len(files) // 10)]:
+        got = load_commonroad(f)
+        scenes.extend(got[:: max(1, len(got) // max(1, n_scenes // 10))])
+        if len(scenes) >= n_scenes:
+            break
+    planner = HybridPlanner.from_config(config)
+    planner.plan(scenes[0])
+    rows = [planner.plan(s).timings_ms for s in scenes[:n_scenes]]
+    lines = [f"{'stage':<12}{'median ms':>10}{'p95 ms':>10}   ({len(rows)} scenes)"]
+    for stage in rows[0]:
+        vals = np.array([r[stage] for r in rows])
+        lines.append(f"{stage:<12}{np.median(vals):>10.2f}{np.percentile(vals, 95):>10.2f}")
+    return "\n".join(lines)

@@ -1,0 +1,91 @@
+"""The eval command on real files: worker count and back end do not change results; the human row."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, human_filter, open_data
+
+FILES = ["DEU_Muc-2_1_T-1.xml", "USA_US101-10_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
+PLANNERS = "human,constant_velocity,pdm_closed,hybrid"
+
+
+@pytest.fixture(scope="module")
+def three_files(tmp_path_factory, data_dir):
+    src = tmp_path_factory.mktemp("xml")
+    for name in FILES:
+        (src / name).symlink_to(data_dir / name)
+    return src
+
+
+def _eval(src: Path, out: Path, *extra: str) -> dict:
+    cmd = [sys.executable, "-m", "hybridplan.cli", "eval", "--data", str(src), "--planners", PLANNERS,
+           "--out", str(out), "--max-samples", "9", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "PYTHONHASHSEED": "0"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads((out / "results.json").read_text())
+
+
+def test_two_workers_match_one_worker_exactly(three_files, tmp_path):
+    one = _eval(three_files, tmp_path / "w1", "--workers", "1")
+    two = _eval(three_files, tmp_path / "w2", "--workers", "2")
+    for name in PLANNERS.split(","):
+        assert one["planners"][name]["metrics"] == two["planners"][name]["metrics"]
+        assert one["planners"][name]["samples"] == 9
+    def rows(path):
+        with open(path, newline="") as fh:
+            return [{k: v for k, v in r.items() if k != "latency_ms"} for r in csv.DictReader(fh)]
+
+    assert rows(tmp_path / "w1" / "per_sample.csv") == rows(tmp_path / "w2" / "per_sample.csv")
+    md = (tmp_path / "w1" / "results.md").read_text()
+    assert "| NC | DAC | DDC | TLC | EP | TTC | LK | HC | EC | EPDMS |" in md
+
+
+def test_ray_backend_matches_local(three_files, tmp_path):
+    pytest.importorskip("ray")
+    local = _eval(three_files, tmp_path / "local", "--workers", "1")
+    ray_res = _eval(three_files, tmp_path / "ray", "--workers", "2", "--backend", "ray")
+    for name in PLANNERS.split(","):
+        assert local["planners"][name]["metrics"] == ray_res["planners"][name]["metrics"]
+
+
+def test_human_row_is_the_scorer_on_recorded_futures(three_files, tmp_path):
+    from hybridplan.config import CONFIG_DIR, load_config
+    from hybridplan.eval.runner import to_current_frame
+    from hybridplan.scoring import EPDMScorer, ScoringConfig
+
+    cache = open_data(three_files, tmp_path)
+    rows = evenly_spread(cache.split("all"), 5)
+    per_sample = evaluate(cache, rows, ["human"], progress=False)
+    scorer = EPDMScorer(load_config(ScoringConfig, CONFIG_DIR / "scoring.yaml"))
+    for row, res in zip(rows, per_sample):
+        scene = cache.scene(row)
+        prev = cache.previous(scene)
+        previous = to_current_frame(prev, scene, prev.truth.ego_future_xyh)
+        direct = scorer.score(scene, scene.truth.ego_future_xyh[None], previous=previous, mode="eval").sub_scores()
+        for m in ("NC", "DAC", "DDC", "EP", "TTC", "LK", "HC", "EC", "EPDMS"):
+            assert res[m] == pytest.approx(float(direct[m][0]))
+    agg = aggregate(per_sample, ["human"])
+    assert agg["planners"]["human"]["samples"] == 5
+
+
+def test_human_filter():
+    weights = {"EP": 5, "TTC": 5, "LK": 2, "HC": 2, "EC": 2}
+    sub = dict(NC=1.0, DAC=0.0, DDC=1.0, TLC=1.0, EP=0.5, TTC=0.0, LK=1.0, HC=1.0, EC=0.0, EPDMS=0.0)
+    human = dict(NC=1.0, DAC=0.0, DDC=1.0, TLC=1.0, EP=1.0, TTC=0.0, LK=1.0, HC=1.0, EC=0.0)
+    out = human_filter(sub, human, weights)
+    assert out["DAC"] == 1.0 and out["TTC"] == 1.0 and out["EC"] == 0.0   # EC never filtered
+    assert out["EPDMS"] == pytest.approx((5 * 0.5 + 5 * 1 + 2 + 2 + 0) / 16)
+
+
+def test_evenly_spread_is_deterministic():
+    rows = list(range(100))
+    assert evenly_spread(rows, 5) == [0, 25, 50, 74, 99]
+    assert evenly_spread(rows, None) == rows
+    assert np.all(np.diff(evenly_spread(rows, 10)) > 0)

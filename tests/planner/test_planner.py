@@ -1,0 +1,170 @@
+"""End-to-end planning on synthetic and real scenes; each fallback forced; config validation."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hybridplan import HybridPlanner
+from hybridplan.config import ConfigError
+from hybridplan.data import synthetic
+from hybridplan.planner import PlanResult
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return HybridPlanner.from_config()
+
+
+def _check(result: PlanResult):
+    assert result.trajectory_xyh.shape == (8, 3)
+    assert np.all(np.isfinite(result.trajectory_xyh))
+    m = len(result.candidates_xyh)
+    assert result.candidates_xyh.shape == (m, 8, 3) and result.anchors_xyh.shape == (m, 8, 3)
+    assert 0 <= result.chosen_index < m
+    assert result.ranking_scores.argmax() == result.chosen_index
+    assert {"model", "scoring", "smoothing", "total"} <= set(result.timings_ms)
+
+
+@pytest.mark.parametrize("name", list(synthetic.ALL_BUILDERS))
+def test_plans_every_synthetic_scene(planner, name):
+    scene = synthetic.ALL_BUILDERS[name]()
+    result = planner.plan(scene)
+    _check(result)
+    assert result.proposal_source == "model"
+    assert len(result.candidates_xyh) == 20
+    assert {"static", "bev", "objects", "map", "command"} <= set(result.anchor_source)
+
+
+def test_plans_real_scenes_without_truth(planner, real_scenes):
+    for scene in real_scenes[::20]:
+        result = planner.plan(scene.observation())
+        _check(result)
+        assert not any(f.startswith("model") for f in result.fallbacks)
+
+
+def test_stops_for_a_stopped_car(planner):
+    scene = synthetic.stopped_car(distance_m=25.0, speed_mps=8.0)
+    result = planner.plan(scene)
+    assert result.sub_scores["NC"][result.chosen_index] == 1.0
+    # the plan ends behind the stopped car's rear bumper (car centre 25 m, length 4.5 m, ego half-length 2.4 m)
+    assert result.trajectory_xyh[-1, 0] < 25.0 - 2.25 - 2.4 + 0.5
+
+
+def test_plan_batch_matches_plan(planner, real_scenes):
+    scenes = list(real_scenes[:3])
+    batch = planner.plan_batch(scenes)
+    for scene, res in zip(scenes, batch):
+        planner.smoother.reset()
+        single = planner.plan(scene)
+        np.testing.assert_allclose(res.raw_trajectory_xyh, single.raw_trajectory_xyh, atol=1e-4)
+
+
+def test_model_failure_falls_back_to_pdm(monkeypatch):
+    planner = HybridPlanner.from_config()
+
+    def boom(_):
+        raise RuntimeError("forced")
+
+    monkeypatch.setattr(planner.policy, "propose_batch", boom)
+    result = planner.plan(synthetic.straight_road())
+    _check(result)
+    assert result.proposal_source == "pdm_closed"
+    assert any(f.startswith("model_failed") for f in result.fallbacks)
+
+
+def test_missing_checkpoint_falls_back(tmp_path):
+    planner = HybridPlanner.from_config(overrides=[f"model.checkpoint={tmp_path / 'none.pt'}"])
+    result = planner.plan(synthetic.straight_road())
+    _check(result)
+    assert result.proposal_source == "pdm_closed"
+    assert any(f.startswith("model_unavailable") for f in result.fallbacks)
+
+
+def test_non_finite_model_output_falls_back(monkeypatch):
+    planner = HybridPlanner.from_config()
+    real = planner.policy.propose_batch
+
+    def nan_props(scenes):
+        return [replace(p, trajectories_xyh=np.full_like(p.trajectories_xyh, np.nan)) for p in real(scenes)]
+
+    monkeypatch.setattr(planner.policy, "propose_batch", nan_props)
+    result = planner.plan(synthetic.straight_road())
+    _check(result)
+    assert "model_output_not_finite" in result.fallbacks
+
+
+def test_smoother_failure_keeps_raw_winner(monkeypatch):
+    planner = HybridPlanner.from_config()
+
+    def boom(*a, **k):
+        raise RuntimeError("forced")
+
+    monkeypatch.setattr(planner.smoother, "smooth", boom)
+    result = planner.plan(synthetic.straight_road())
+    assert not result.smoothed
+    np.testing.assert_array_equal(result.trajectory_xyh, result.raw_trajectory_xyh)
+    assert any(f.startswith("smoother_failed") for f in result.fallbacks)
+
+
+def test_smoothing_that_makes_things_worse_is_rejected(monkeypatch):
+    planner = HybridPlanner.from_config()
+    real = planner.smoother.smooth
+
+    def off_road(xyh, ego, dt_s=None):
+        res = real(xyh, ego, dt_s)
+        bad = res.xyh.copy()
+        bad[:, 1] += np.linspace(1.0, 12.0, len(bad))  # drifts off the road
+        return replace(res, xyh=bad)
+
+    monkeypatch.setattr(planner.smoother, "smooth", off_road)
+    result = planner.plan(synthetic.straight_road(n_lanes=1))
+    assert not result.smoothed
+    assert any(f.startswith("smoothing_rejected") for f in result.fallbacks)
+
+
+def test_scorer_failure_uses_model_confidence(monkeypatch):
+    planner = HybridPlanner.from_config()
+
+    def boom(*a, **k):
+        raise RuntimeError("forced")
+
+    monkeypatch.setattr(planner.scorer, "score", boom)
+    result = planner.plan(synthetic.straight_road())
+    _check(result)
+    assert result.chosen_index == int(np.argmax(result.model_scores))
+    assert any(f.startswith("scorer_failed") for f in result.fallbacks)
+
+
+def test_all_unsafe_takes_least_bad_and_flags():
+    planner = HybridPlanner.from_config()
+    # a stopped car overlapping the ego's front at t0: every candidate is an at-fault collision
+    scene = synthetic.straight_road(n_lanes=1, agents=[synthetic.AgentSpec((3.0, 0.0))])
+    result = planner.plan(scene)
+    _check(result)
+    assert result.unsafe
+    assert any(f.startswith("all_candidates_unsafe") for f in result.fallbacks)
+
+
+def test_stages_can_be_switched_off():
+    planner = HybridPlanner.from_config(overrides=["model.enabled=false", "smoother.enabled=false"])
+    result = planner.plan(synthetic.straight_road())
+    _check(result)
+    assert result.proposal_source == "pdm_closed" and not result.smoothed
+    assert planner.policy is None and planner.smoother is None
+
+
+@pytest.mark.parametrize("override, key", [
+    ("ranking.foo=1", "ranking.foo"), ("ranking.EP=-1", "ranking.EP"),
+    ("model.denoising_steps=9", "model.denoising_steps"), ("smoother.enabled=maybe", "smoother.enabled"),
+])
+def test_config_errors_name_the_key(override, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        HybridPlanner.from_config(overrides=[override])
+
+
+def test_config_file_error_names_the_file(tmp_path):
+    bad = tmp_path / "planner.yaml"
+    bad.write_text("model:\n  enabled: true\n  chekpoint: x.pt\n")
+    with pytest.raises(ConfigError, match="planner.yaml: model.chekpoint"):
+        HybridPlanner.from_config(bad)
