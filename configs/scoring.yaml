@@ -1,0 +1,61 @@
+# EPDMS scoring (hybridplan.scoring.config.ScoringConfig). Defaults follow ../shared/docs/epdms-spec.md;
+# docs/scoring.md says where the project departs from it. Unknown keys are errors.
+weights: {ep: 5.0, ttc: 5.0, lk: 2.0, hc: 2.0, ec: 2.0}
+area:
+  drivable_tolerance_m: 0.05        # corners this close to a lane count as on the road (lanelet seams)
+collision:
+  stopped_ego_speed_mps: 0.05
+  stopped_agent_speed_mps: 0.005
+  behind_angle_deg: 150.0
+  at_fault_score: 0.0               # vehicle, pedestrian, bicycle
+  static_object_score: 0.5          # cone, barrier, generic object
+  ignore_agents_overlapping_at_t0: true
+ttc:
+  deltas_s: [0.0, 0.3, 0.6, 0.9]
+  last_step: 31
+  ahead_angle_deg: 20.0
+  min_speed_mps: 0.005
+ddc: {window_steps: 11, full_score_below_m: 2.0, half_score_below_m: 6.0}
+ep: {min_normaliser_m: 5.0}
+lk: {max_offset_m: 0.5, max_steps: 20}
+history_comfort:
+  lon_accel_min_mps2: -4.05
+  lon_accel_max_mps2: 2.40
+  lat_accel_mps2: 4.89
+  jerk_mps3: 8.37
+  lon_jerk_mps3: 4.13
+  yaw_rate_radps: 0.95
+  yaw_accel_radps2: 1.93
+extended_comfort:
+  accel_rms_mps2: 0.7
+  jerk_rms_mps3: 0.5
+  yaw_rate_rms_radps: 0.1
+  yaw_accel_rms_radps2: 0.1
+  overlap_states: 36
+reference:                          # PDM-Closed-like proposals (EP normaliser, pdm_closed planner)
+  lateral_offsets_m: [0.0, -1.0, 1.0]
+  speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]
+  idm: {min_gap_m: 1.0, headway_s: 1.5, accel_max_mps2: 1.5, decel_mps2: 3.0, exponent: 4.0}
+  lead_lateral_margin_m: 0.0
+route:
+  command_route_min_length_m: 150.0
+  fallback_length_m: 150.0
+forecast: {kind: constant_velocity}
+sim:
+  dt_s: 0.1
+  lqr:
+    q_longitudinal: 10.0
+    r_longitudinal: 1.0
+    q_lateral: [1.0, 10.0, 0.0]
+    r_lateral: 1.0
+    horizon_steps: 10
+    jerk_penalty: 1.0e-4
+    curvature_rate_penalty: 1.0e-2
+    stopping_speed_mps: 0.2
+    stopping_gain: 0.5
+  vehicle:
+    wheelbase_per_length: 0.597     # NAVSIM's Pacifica 3.089 / 5.176
+    rear_axle_to_center_per_length: 0.282   # 1.461 / 5.176
+    accel_time_constant_s: 0.2
+    steering_time_constant_s: 0.05
+    max_steering_rad: 1.0471975511965976   # 60 deg

@@ -1,0 +1,81 @@
+"""Agent states over the 41 scored steps: recorded futures (evaluation) or forecasts from t0 (ranking)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, AgentFutures, Agents, AgentType
+
+VEHICLE_LIKE = frozenset({AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.BICYCLE, AgentType.PEDESTRIAN,
+                          AgentType.MOTORCYCLE})
+"""At-fault collisions with these score NC = 0 (NAVSIM: vehicle, pedestrian, bicycle)."""
+
+
+@dataclass(frozen=True)
+class AgentTracks:
+    """N agents over T steps at 0.1 s from t0 (ego frame); boxes centred at `xy_m`.
+
+    `valid` is False where an agent is not present; such states are never collided with.
+    """
+
+    type: np.ndarray          # (N,) AgentType codes
+    length_m: np.ndarray      # (N,)
+    width_m: np.ndarray       # (N,)
+    xy_m: np.ndarray          # (N, T, 2)
+    heading_rad: np.ndarray   # (N, T)
+    speed_mps: np.ndarray     # (N, T)
+    valid: np.ndarray         # (N, T) bool
+
+    def __len__(self) -> int:
+        return len(self.type)
+
+    @property
+    def is_static(self) -> np.ndarray:
+        return self.type == int(AgentType.STATIC_OBJECT)
+
+    def subset(self, mask: np.ndarray) -> "AgentTracks":
+        return AgentTracks(self.type[mask], self.length_m[mask], self.width_m[mask], self.xy_m[mask],
+                           self.heading_rad[mask], self.speed_mps[mask], self.valid[mask])
+
+
+def _sanitised(agents: Agents, xy, heading, speed, valid) -> AgentTracks:
+    ok = np.isfinite(xy).all(-1) & np.isfinite(heading) & np.isfinite(speed)
+    valid = valid & ok
+    return AgentTracks(np.asarray(agents.type, dtype=np.int64), np.asarray(agents.length_m, dtype=np.float64),
+                       np.asarray(agents.width_m, dtype=np.float64), np.where(ok[..., None], xy, 0.0),
+                       np.where(ok, heading, 0.0), np.where(ok, speed, 0.0), valid)
+
+
+def tracks_from_futures(agents: Agents, futures: AgentFutures) -> AgentTracks:
+    """Recorded (log-replayed) agent states; agents that leave the scene are invalid afterwards."""
+    speed = np.linalg.norm(futures.velocity_mps, axis=-1)
+    return _sanitised(agents, np.asarray(futures.xy_m), np.asarray(futures.heading_rad), speed,
+                      np.asarray(futures.valid, dtype=bool))
+
+
+class Forecaster(Protocol):
+    """Predicts agent states from what is known at t0 only (boxes, headings, velocities)."""
+
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S) -> AgentTracks: ...
+
+
+class ConstantVelocityForecaster:
+    """Each agent keeps its t0 velocity vector; the box keeps its t0 heading."""
+
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S) -> AgentTracks:
+        n = len(agents)
+        t = np.arange(n_steps) * dt_s
+        vel = np.asarray(agents.velocity_mps, dtype=np.float64).reshape(n, 2)
+        xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(n, 1, 2) + vel[:, None, :] * t[None, :, None]
+        heading = np.repeat(np.asarray(agents.heading_rad, dtype=np.float64).reshape(n, 1), n_steps, axis=1)
+        speed = np.repeat(np.linalg.norm(vel, axis=1)[:, None], n_steps, axis=1)
+        return _sanitised(agents, xy, heading, speed, np.ones((n, n_steps), dtype=bool))
+
+
+def make_forecaster(kind: str) -> Forecaster:
+    if kind == "constant_velocity":
+        return ConstantVelocityForecaster()
+    raise ValueError(f"forecast.kind: unknown forecaster {kind!r}")

@@ -1,0 +1,158 @@
+"""Schema of `configs/scoring.yaml`: every EPDMS weight, threshold and bound, with the spec's defaults."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Mapping
+
+from pydantic import Field, model_validator
+
+from hybridplan.config import CONFIG_DIR, StrictModel, load_config
+from hybridplan.sim.simulate import SimConfig
+
+DEFAULT_CONFIG_PATH = CONFIG_DIR / "scoring.yaml"
+
+
+class Weights(StrictModel):
+    """Weights of the averaged metrics: EPDMS = mult × (ep·EP + ttc·TTC + lk·LK + hc·HC + ec·EC) / sum."""
+
+    ep: float = Field(5.0, ge=0)
+    ttc: float = Field(5.0, ge=0)
+    lk: float = Field(2.0, ge=0)
+    hc: float = Field(2.0, ge=0)
+    ec: float = Field(2.0, ge=0)
+
+    @model_validator(mode="after")
+    def _positive_sum(self):
+        if self.ep + self.ttc + self.lk + self.hc + self.ec <= 0:
+            raise ValueError("weights must not all be 0")
+        return self
+
+
+class CollisionConfig(StrictModel):
+    stopped_ego_speed_mps: float = Field(0.05, ge=0)
+    stopped_agent_speed_mps: float = Field(0.005, ge=0)
+    behind_angle_deg: float = Field(150.0, gt=0, le=180)
+    at_fault_score: float = Field(0.0, ge=0, le=1)
+    """NC for an at-fault collision with a vehicle, pedestrian or bicycle."""
+    static_object_score: float = Field(0.5, ge=0, le=1)
+    """NC for an at-fault collision with a static object (cone, barrier, generic object)."""
+    ignore_agents_overlapping_at_t0: bool = True
+    """Agents whose box overlaps the ego box at t0 are data artefacts no plan can avoid."""
+
+
+class TTCConfig(StrictModel):
+    deltas_s: list[float] = Field(default_factory=lambda: [0.0, 0.3, 0.6, 0.9])
+    last_step: int = Field(31, ge=0, le=40)
+    ahead_angle_deg: float = Field(20.0, gt=0, le=180)
+    min_speed_mps: float = Field(0.005, ge=0)
+
+    @model_validator(mode="after")
+    def _fits(self):
+        for d in self.deltas_s:
+            steps = round(d / 0.1)
+            if d < 0 or abs(steps * 0.1 - d) > 1e-9 or self.last_step + steps > 40:
+                raise ValueError(f"deltas_s: {d} must be a multiple of 0.1 s with last_step + delta within 4 s")
+        return self
+
+
+class AreaConfig(StrictModel):
+    drivable_tolerance_m: float = Field(0.05, ge=0, le=1.0)
+    """A corner in no lane but this close to one is on the road: adjacent lanelets of real maps
+    leave sub-millimetre gaps between their shared bounds."""
+
+
+class DDCConfig(StrictModel):
+    window_steps: int = Field(11, ge=2, le=41)
+    full_score_below_m: float = Field(2.0, ge=0)
+    half_score_below_m: float = Field(6.0, ge=0)
+
+
+class EPConfig(StrictModel):
+    min_normaliser_m: float = Field(5.0, ge=0)
+
+
+class LKConfig(StrictModel):
+    max_offset_m: float = Field(0.5, gt=0)
+    max_steps: int = Field(20, ge=1)
+
+
+class HistoryComfortConfig(StrictModel):
+    """HC bounds; every value must lie strictly inside."""
+
+    lon_accel_min_mps2: float = Field(-4.05, lt=0)
+    lon_accel_max_mps2: float = Field(2.40, gt=0)
+    lat_accel_mps2: float = Field(4.89, gt=0)
+    jerk_mps3: float = Field(8.37, gt=0)
+    lon_jerk_mps3: float = Field(4.13, gt=0)
+    yaw_rate_radps: float = Field(0.95, gt=0)
+    yaw_accel_radps2: float = Field(1.93, gt=0)
+
+
+class ExtendedComfortConfig(StrictModel):
+    """EC: root-mean-square differences between consecutive plans over their common 3.5 s."""
+
+    accel_rms_mps2: float = Field(0.7, gt=0)
+    jerk_rms_mps3: float = Field(0.5, gt=0)
+    yaw_rate_rms_radps: float = Field(0.1, gt=0)
+    yaw_accel_rms_radps2: float = Field(0.1, gt=0)
+    overlap_states: int = Field(36, ge=4, le=41)
+
+
+class IDMConfig(StrictModel):
+    min_gap_m: float = Field(1.0, ge=0)
+    headway_s: float = Field(1.5, ge=0)
+    accel_max_mps2: float = Field(1.5, gt=0)
+    decel_mps2: float = Field(3.0, gt=0)
+    exponent: float = Field(4.0, gt=0)
+
+
+class ReferenceConfig(StrictModel):
+    """PDM-Closed-like reference proposals (EP normaliser and the `pdm_closed` planner)."""
+
+    lateral_offsets_m: list[float] = Field(default_factory=lambda: [0.0, -1.0, 1.0], min_length=1)
+    speed_fractions: list[float] = Field(default_factory=lambda: [0.2, 0.4, 0.6, 0.8, 1.0], min_length=1)
+    idm: IDMConfig = Field(default_factory=IDMConfig)
+    lead_lateral_margin_m: float = Field(0.0, ge=0)
+    """Extra lateral clearance added to the half widths when deciding an agent blocks a path."""
+
+    @model_validator(mode="after")
+    def _fractions(self):
+        if any(not 0 < f <= 2 for f in self.speed_fractions):
+            raise ValueError("speed_fractions: values must be in (0, 2]")
+        return self
+
+
+class RouteConfig(StrictModel):
+    command_route_min_length_m: float = Field(150.0, gt=0)
+    """Length of the navigation route built from the command in rank mode."""
+    fallback_length_m: float = Field(150.0, gt=0)
+    """Straight route along the ego heading when the ego stands on no lane."""
+
+
+class ForecastConfig(StrictModel):
+    kind: Literal["constant_velocity"] = "constant_velocity"
+
+
+class ScoringConfig(StrictModel):
+    weights: Weights = Field(default_factory=Weights)
+    area: AreaConfig = Field(default_factory=AreaConfig)
+    collision: CollisionConfig = Field(default_factory=CollisionConfig)
+    ttc: TTCConfig = Field(default_factory=TTCConfig)
+    ddc: DDCConfig = Field(default_factory=DDCConfig)
+    ep: EPConfig = Field(default_factory=EPConfig)
+    lk: LKConfig = Field(default_factory=LKConfig)
+    history_comfort: HistoryComfortConfig = Field(default_factory=HistoryComfortConfig)
+    extended_comfort: ExtendedComfortConfig = Field(default_factory=ExtendedComfortConfig)
+    reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
+    route: RouteConfig = Field(default_factory=RouteConfig)
+    forecast: ForecastConfig = Field(default_factory=ForecastConfig)
+    sim: SimConfig = Field(default_factory=SimConfig)
+
+
+def load_scoring_config(source: str | Path | Mapping | ScoringConfig | None = DEFAULT_CONFIG_PATH,
+                        overrides=None) -> ScoringConfig:
+    """The scoring config from a YAML path (default `configs/scoring.yaml`), a dict, or defaults (None)."""
+    if isinstance(source, ScoringConfig):
+        return source if not overrides else load_config(ScoringConfig, source.model_dump(), overrides)
+    return load_config(ScoringConfig, source, overrides)

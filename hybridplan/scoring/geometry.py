@@ -1,0 +1,222 @@
+"""Map-side geometry of one scene, built once and reused for every candidate: lane areas, lane
+neighbourhoods, route line, oncoming lanes, red-light lanes; and the per-state ego-area flags.
+
+Point-in-lane tests use shapely 2's vectorised `contains_xy` on prepared lane polygons, each
+lane tested only on the points inside its bounding box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from hybridplan.lanegraph import LaneIndex
+from hybridplan.scene import LightState, MapData, Route
+
+
+def box_corners(xy_m: np.ndarray, heading_rad: np.ndarray, length_m, width_m) -> np.ndarray:
+    """Corners (..., 4, 2) of boxes centred at `xy_m` (..., 2): front-left, front-right, rear-right, rear-left."""
+    c, s = np.cos(heading_rad)[..., None], np.sin(heading_rad)[..., None]
+    hl = np.asarray(length_m, dtype=np.float64)[..., None] / 2.0
+    hw = np.asarray(width_m, dtype=np.float64)[..., None] / 2.0
+    lon = hl * np.array([1.0, 1.0, -1.0, -1.0])
+    lat = hw * np.array([1.0, -1.0, -1.0, 1.0])
+    x = xy_m[..., 0:1] + c * lon - s * lat
+    y = xy_m[..., 1:2] + s * lon + c * lat
+    return np.stack([x, y], axis=-1)
+
+
+def _polygon(xy: np.ndarray):
+    """A valid areal geometry from a ring (possibly self-intersecting or degenerate); empty if none."""
+    try:
+        poly = shapely.make_valid(shapely.Polygon(xy))
+    except (shapely.errors.GEOSException, ValueError):
+        return shapely.Polygon()
+    parts = [g for g in shapely.get_parts(poly) if g.geom_type in ("Polygon", "MultiPolygon")]
+    return shapely.union_all(parts) if parts else shapely.Polygon()
+
+
+class MapGeometry:
+    """Lane polygons (prepared), their chain neighbourhoods, intersection and red-light masks."""
+
+    def __init__(self, map_data: MapData):
+        self.map = map_data
+        self.lanes = list(map_data.lanes)
+        self.lane_ids = np.array([lane.id for lane in self.lanes], dtype=np.int64)
+        self.col = {int(lid): i for i, lid in enumerate(self.lane_ids)}
+        self.polygons = [_polygon(lane.polygon_xy_m) for lane in self.lanes]
+        for p in self.polygons:
+            shapely.prepare(p)
+        n = len(self.lanes)
+        self.bounds = (np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf)
+                                 for p in self.polygons], dtype=np.float64).reshape(n, 4))
+        # a lane, its predecessors and successors count as one lane for MULTIPLE_LANES
+        nb = np.eye(n, dtype=np.float32)
+        for i, lane in enumerate(self.lanes):
+            for other in (*lane.successors, *lane.predecessors):
+                j = self.col.get(int(other))
+                if j is not None:
+                    nb[i, j] = nb[j, i] = 1.0
+        self.neighbourhood = nb
+        self.intersection_mask = np.isin(self.lane_ids, list(map_data.intersection_lane_ids))
+        red = {int(tl.lane_id) for tl in map_data.traffic_lights if tl.state == LightState.RED}
+        self.red_cols = [self.col[i] for i in sorted(red) if i in self.col]
+        self._lane_index: LaneIndex | None = None
+
+    @property
+    def lane_index(self) -> LaneIndex:
+        if self._lane_index is None:
+            self._lane_index = LaneIndex(self.lanes)
+        return self._lane_index
+
+    @property
+    def lanes_by_id(self) -> dict:
+        return {lane.id: lane for lane in self.lanes}
+
+    def membership(self, xy_m: np.ndarray) -> np.ndarray:
+        """(P, n_lanes) bool: point p lies inside lane j (strict interior, as shapely's contains)."""
+        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros((len(pts), len(self.lanes)), dtype=bool)
+        if not len(pts) or not len(self.lanes):
+            return out
+        x, y = pts[:, 0], pts[:, 1]
+        lo, hi = pts.min(0), pts.max(0)
+        b = self.bounds
+        near = (b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])
+        for j in np.flatnonzero(near):
+            x0, y0, x1, y1 = b[j]
+            sel = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
+            if len(sel):
+                out[sel, j] = shapely.contains_xy(self.polygons[j], x[sel], y[sel])
+        return out
+
+
+    def near_any_lane(self, xy_m: np.ndarray, tolerance_m: float) -> np.ndarray:
+        """(P,) bool: point p lies within `tolerance_m` of some lane polygon."""
+        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(pts), dtype=bool)
+        if not len(pts) or tolerance_m <= 0:
+            return out
+        b = self.bounds
+        geoms = shapely.points(pts)
+        for j in range(len(self.lanes)):
+            sel = np.flatnonzero(~out & (pts[:, 0] >= b[j, 0] - tolerance_m) & (pts[:, 0] <= b[j, 2] + tolerance_m)
+                                 & (pts[:, 1] >= b[j, 1] - tolerance_m) & (pts[:, 1] <= b[j, 3] + tolerance_m))
+            if len(sel):
+                out[sel] = shapely.dwithin(self.polygons[j], geoms[sel], tolerance_m)
+        return out
+
+
+class RouteGeometry:
+    """The route a scoring mode uses: its centerline and which lanes drive with or against it.
+
+    Route-direction lanes are the route's lanes and every lane reached from them through
+    same-direction lateral links; oncoming lanes are those reached from route-direction lanes
+    through an opposite-direction link, closed again under same-direction links.
+    """
+
+    def __init__(self, geom: MapGeometry, route: Route):
+        self.route = route
+        line = np.asarray(route.centerline_xy_m, dtype=np.float64)
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6])
+        line = line[keep]
+        if len(line) < 2:
+            line = np.vstack([line[:1], line[:1] + [1e-2, 0.0]])
+        self.centerline_xy_m = line
+        self.line = shapely.LineString(line)
+        shapely.prepare(self.line)
+        self.length_m = float(self.line.length)
+        by_id = {lane.id: lane for lane in geom.lanes}
+
+        def lateral_closure(seed: set[int]) -> set[int]:
+            out, todo = set(seed), list(seed)
+            while todo:
+                lane = by_id.get(todo.pop())
+                if lane is None:
+                    continue
+                for nid, same in ((lane.left_id, lane.left_same_direction), (lane.right_id, lane.right_same_direction)):
+                    if nid >= 0 and same and nid not in out and nid in by_id:
+                        out.add(nid)
+                        todo.append(nid)
+            return out
+
+        with_route = lateral_closure({i for i in route.lane_ids if i in by_id})
+        against: set[int] = set()
+        for lid in with_route:
+            lane = by_id[lid]
+            for nid, same in ((lane.left_id, lane.left_same_direction), (lane.right_id, lane.right_same_direction)):
+                if nid >= 0 and not same and nid in by_id:
+                    against.add(nid)
+        against = lateral_closure(against) - with_route
+        self.oncoming_mask = np.isin(geom.lane_ids, sorted(against))
+
+    def project(self, xy_m: np.ndarray) -> np.ndarray:
+        """Arclength along the centerline of the closest point to each point (..., 2)."""
+        pts = shapely.points(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+        return shapely.line_locate_point(self.line, pts).reshape(np.shape(xy_m)[:-1])
+
+    def distance(self, xy_m: np.ndarray) -> np.ndarray:
+        """Unsigned distance (...,) of points (..., 2) from the centerline."""
+        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        return shapely.distance(self.line, shapely.points(pts)).reshape(np.shape(xy_m)[:-1])
+
+
+@dataclass(frozen=True)
+class AreaFlags:
+    """Per-state ego-area flags, each (K, T) bool."""
+
+    non_drivable: np.ndarray
+    multiple_lanes: np.ndarray
+    oncoming: np.ndarray
+    in_intersection: np.ndarray
+
+
+def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray, centre_xy_m: np.ndarray,
+               drivable_tolerance_m: float = 0.0) -> AreaFlags:
+    """Flags of K×T ego boxes from their corners (K, T, 4, 2) and centres (K, T, 2).
+
+    - NON_DRIVABLE: some corner lies in no lane and farther than `drivable_tolerance_m` from
+      every lane (the tolerance absorbs sub-millimetre gaps between adjacent lanelets).
+    - MULTIPLE_LANES: no lane whose neighbourhood (itself, predecessors, successors) holds every
+      on-road corner.
+    - ONCOMING: the centre lies in at least one lane, and only in oncoming lanes.
+    - IN_INTERSECTION: the centre lies in an intersection lane.
+    """
+    k, t = centre_xy_m.shape[:2]
+    pts = np.concatenate([corners_xy_m, centre_xy_m[:, :, None, :]], axis=2).reshape(-1, 2)
+    member = geom.membership(pts).reshape(k, t, 5, -1)
+    corner_in = member[:, :, :4]
+    centre_in = member[:, :, 4]
+    on_road = corner_in.any(-1)
+    off = ~on_road
+    if off.any() and drivable_tolerance_m > 0:
+        idx = np.nonzero(off)
+        off[idx] = ~geom.near_any_lane(corners_xy_m[idx], drivable_tolerance_m)
+    non_drivable = off.any(-1)
+    if member.shape[-1]:
+        in_hood = (corner_in.astype(np.float32) @ geom.neighbourhood) > 0  # (K, T, 4, L)
+        held = (in_hood | ~on_road[..., None]).all(axis=2)                  # (K, T, L)
+        multiple = on_road.any(-1) & ~held.any(-1)
+        oncoming = centre_in.any(-1) & ~(centre_in & ~route.oncoming_mask).any(-1)
+        inter = (centre_in & geom.intersection_mask).any(-1)
+    else:
+        multiple = oncoming = inter = np.zeros((k, t), dtype=bool)
+    return AreaFlags(non_drivable, multiple, oncoming, inter)
+
+
+def red_light_entries(geom: MapGeometry, corners_xy_m: np.ndarray) -> np.ndarray:
+    """(K, T) bool: the ego box overlaps a red-light lane it did not already overlap at t = 0."""
+    k, t = corners_xy_m.shape[:2]
+    out = np.zeros((k, t), dtype=bool)
+    if not geom.red_cols:
+        return out
+    boxes = shapely.polygons(corners_xy_m.reshape(-1, 4, 2)).reshape(k, t)
+    for j in geom.red_cols:
+        poly = geom.polygons[j]
+        if poly.is_empty:
+            continue
+        hit = shapely.intersects(poly, boxes)
+        out |= hit & ~hit[:, :1]
+    return out

@@ -1,0 +1,124 @@
+"""PDM-Closed-like reference proposals: IDM along the route centerline × lateral offsets × target speeds.
+
+Longitudinal motion runs in the route's arclength s. An agent (forecast box) leads a proposal
+at a step when it is ahead of the ego centre along the route and its box, measured across the
+route, overlaps the ego's lateral band on that proposal's offset path. Red-light lanes on the
+route and the route's end are stopped obstacles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from hybridplan.scene import LightState, MapData
+from hybridplan.scoring.agents import AgentTracks
+from hybridplan.scoring.config import ReferenceConfig
+from hybridplan.scoring.geometry import RouteGeometry
+from hybridplan.sim.simulate import N_STATES, STEPS_PER_POSE, InitialState
+
+
+@dataclass(frozen=True)
+class Proposals:
+    """P proposals: 8 poses each (P, 8, 3), their dense 0.1 s poses (P, 41, 3), and what made them."""
+
+    poses_xyh: np.ndarray
+    dense_xyh: np.ndarray
+    lateral_offset_m: np.ndarray
+    target_speed_mps: np.ndarray
+
+
+def _path_frames(line: np.ndarray, s: np.ndarray):
+    """Points, headings and left normals of polyline `line` at arclengths `s` (any shape)."""
+    seg = np.diff(line, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    sc = np.clip(s, 0.0, cum[-1])
+    i = np.clip(np.searchsorted(cum, sc, side="right") - 1, 0, len(seg) - 1)
+    w = (sc - cum[i]) / np.maximum(seg_len[i], 1e-9)
+    p = line[i] + w[..., None] * seg[i]
+    # beyond the end, continue straight along the last segment
+    p = p + (s - sc)[..., None] * (seg[i] / np.maximum(seg_len[i], 1e-9)[..., None])
+    heading = np.arctan2(seg[i, 1], seg[i, 0])
+    normal = np.stack([-np.sin(heading), np.cos(heading)], axis=-1)
+    return p, heading, normal
+
+
+def _agents_along_route(route: RouteGeometry, tracks: AgentTracks, s_range: tuple[float, float]):
+    """Arclength, signed lateral offset, half extents along/across the route, and speed along it, (N, T)."""
+    line = route.centerline_xy_m
+    xy = tracks.xy_m.reshape(-1, 2)
+    s = shapely.line_locate_point(route.line, shapely.points(xy)).reshape(tracks.xy_m.shape[:2])
+    p, h, normal = _path_frames(line, s)
+    d = np.sum((tracks.xy_m - p) * normal, axis=-1)
+    phi = tracks.heading_rad - h
+    c, sn = np.abs(np.cos(phi)), np.abs(np.sin(phi))
+    hl, hw = tracks.length_m[:, None] / 2, tracks.width_m[:, None] / 2
+    along = hl * c + hw * sn
+    across = hl * sn + hw * c
+    v_along = tracks.speed_mps * np.cos(phi)
+    ok = tracks.valid & (s > s_range[0]) & (s < s_range[1])
+    return s, d, along, across, v_along, ok
+
+
+def red_light_stops(map_data: MapData, route: RouteGeometry) -> list[float]:
+    """Arclengths along the route where a red-light lane of the route begins."""
+    red = {tl.lane_id: tl for tl in map_data.traffic_lights if tl.state == LightState.RED}
+    out = []
+    for lid in route.route.lane_ids:
+        if lid in red:
+            mid = red[lid].stop_line_xy_m.mean(axis=0)
+            out.append(float(route.project(mid[None])[0]))
+    return out
+
+
+def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: float, ego_width_m: float,
+                    speed_limit_mps: float, tracks: AgentTracks, stops_s: list[float], cfg: ReferenceConfig,
+                    dt_s: float = 0.1) -> Proposals:
+    """IDM proposals along `route` from `start` (forecast `tracks` as lead agents)."""
+    offsets = np.repeat(np.asarray(cfg.lateral_offsets_m, dtype=np.float64), len(cfg.speed_fractions))
+    targets = np.tile(np.asarray(cfg.speed_fractions, dtype=np.float64) * speed_limit_mps, len(cfg.lateral_offsets_m))
+    n_p = len(offsets)
+    s0 = float(route.project(np.asarray(start.xy_m)[None])[0])
+    idm = cfg.idm
+    half_l, half_w = ego_length_m / 2, ego_width_m / 2
+    if len(tracks):
+        a_s, a_d, a_along, a_across, a_v, a_ok = _agents_along_route(route, tracks, (s0 - 50.0, np.inf))
+    stop_s = np.array(list(stops_s) + [route.length_m], dtype=np.float64)
+    stop_s = stop_s[stop_s > s0 + 0.5]
+
+    s = np.full(n_p, s0)
+    v = np.full(n_p, max(start.speed_mps, 0.0))
+    s_hist = np.empty((n_p, N_STATES))
+    sqrt_ab = 2.0 * np.sqrt(idm.accel_max_mps2 * idm.decel_mps2)
+    for t in range(N_STATES):
+        s_hist[:, t] = s
+        if t + 1 == N_STATES:
+            break
+        gap = np.full(n_p, np.inf)
+        v_lead = np.zeros(n_p)
+        if len(tracks):
+            ahead = a_ok[None, :, t] & (a_s[None, :, t] > s[:, None])
+            blocks = np.abs(a_d[None, :, t] - offsets[:, None]) < (half_w + a_across[None, :, t] + cfg.lead_lateral_margin_m)
+            g = np.where(ahead & blocks, a_s[None, :, t] - a_along[None, :, t] - half_l - s[:, None], np.inf)
+            j = np.argmin(g, axis=1)
+            gap = g[np.arange(n_p), j]
+            v_lead = np.where(np.isfinite(gap), a_v[j, t], 0.0)
+        if len(stop_s):
+            g_stop = np.min(stop_s)[None] - half_l - s
+            use = g_stop < gap
+            gap = np.where(use, g_stop, gap)
+            v_lead = np.where(use, 0.0, v_lead)
+        free = 1.0 - (v / targets) ** idm.exponent
+        s_star = idm.min_gap_m + np.maximum(0.0, v * idm.headway_s + v * (v - v_lead) / sqrt_ab)
+        inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 1e-2)) ** 2, 0.0)
+        accel = np.clip(idm.accel_max_mps2 * (free - inter), -idm.decel_mps2, idm.accel_max_mps2)
+        v = np.maximum(0.0, v + accel * dt_s)
+        s = s + v * dt_s
+    p, h, normal = _path_frames(route.centerline_xy_m, s_hist)
+    xy = p + offsets[:, None, None] * normal
+    dense = np.concatenate([xy, h[..., None]], axis=-1)
+    poses = dense[:, STEPS_PER_POSE::STEPS_PER_POSE]
+    return Proposals(poses, dense, offsets, targets)

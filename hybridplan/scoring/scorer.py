@@ -1,0 +1,367 @@
+"""EPDMS scorer: simulate K plans, test them against the map and the agents, aggregate the metrics.
+
+One scorer serves two uses:
+- ``mode="eval"``: agents are the recorded futures, the route is the truth route;
+- ``mode="rank"``: agents are forecasts from the boxes at t0, the route comes from the command;
+  `scene.truth` is never read.
+Per-scene geometry (lane polygons, route, agent tracks and FCL boxes, reference proposals and
+their scores) is built once per scene and mode and reused for every call on that scene.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal, Mapping
+
+import numpy as np
+
+from hybridplan.lanegraph import route_from_command
+from hybridplan.scene import FUTURE_TIMES_S, Route, Scene
+from hybridplan.scoring.agents import AgentTracks, Forecaster, make_forecaster, tracks_from_futures
+from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCollisionChecker
+from hybridplan.scoring.comfort import comfort_series_batch, history_poses
+from hybridplan.scoring.config import ScoringConfig, load_scoring_config
+from hybridplan.scoring.geometry import (AreaFlags, MapGeometry, RouteGeometry, area_flags, box_corners,
+                                         red_light_entries)
+from hybridplan.scoring.proposals import Proposals, build_proposals, red_light_stops
+from hybridplan.sim.simulate import InitialState, SimulatedStates, initial_state_at, simulate_plans
+
+Mode = Literal["eval", "rank"]
+MULTIPLICATIVE = ("nc", "dac", "ddc", "tlc")
+WEIGHTED = ("ep", "ttc", "lk", "hc", "ec")
+HUMAN_FILTERED = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")
+MAX_ABS_COORD_M = 1e4
+"""Plans with a coordinate beyond this are treated like non-finite ones (invalid)."""
+
+
+@dataclass(frozen=True)
+class ScoreTable:
+    """Scores of K candidates of one scene; every metric is an array of shape (K,).
+
+    Invalid candidates (non-finite or absurd poses) score 0 everywhere and have `valid` False.
+    Flags are per simulated state (K, 41); `states` are the simulated trajectories.
+    """
+
+    nc: np.ndarray
+    dac: np.ndarray
+    ddc: np.ndarray
+    tlc: np.ndarray
+    ep: np.ndarray
+    ttc: np.ndarray
+    lk: np.ndarray
+    hc: np.ndarray
+    ec: np.ndarray
+    epdms: np.ndarray
+    valid: np.ndarray
+    progress_m: np.ndarray
+    ep_normaliser_m: np.ndarray
+    non_drivable: np.ndarray
+    multiple_lanes: np.ndarray
+    oncoming: np.ndarray
+    in_intersection: np.ndarray
+    states: SimulatedStates = field(repr=False)
+    collisions: CollisionResult = field(repr=False)
+    mode: str = "eval"
+
+    def __len__(self) -> int:
+        return len(self.epdms)
+
+    def metric(self, name: str) -> np.ndarray:
+        return getattr(self, name)
+
+    def best(self) -> int:
+        """Index of the highest EPDMS (first on ties)."""
+        return int(np.argmax(self.epdms))
+
+    def row(self, k: int) -> dict[str, float]:
+        return {m: float(getattr(self, m)[k]) for m in (*MULTIPLICATIVE, *WEIGHTED, "epdms")}
+
+
+def aggregate(metrics: Mapping[str, np.ndarray], weights) -> np.ndarray:
+    """EPDMS = NC·DAC·DDC·TLC × weighted mean of EP, TTC, LK, HC, EC."""
+    mult = metrics["nc"] * metrics["dac"] * metrics["ddc"] * metrics["tlc"]
+    w = {m: getattr(weights, m) for m in WEIGHTED}
+    total = sum(w.values())
+    return mult * sum(w[m] * metrics[m] for m in WEIGHTED) / total
+
+
+def apply_human_filter(table: ScoreTable, human: ScoreTable, weights) -> ScoreTable:
+    """Set a metric to 1 for every candidate where the human future scores exactly 0 on it
+    (NC, DAC, DDC, TLC, EP, TTC, LK, HC; never EC), then re-aggregate."""
+    updates = {}
+    for m in HUMAN_FILTERED:
+        if float(human.metric(m)[0]) == 0.0:
+            updates[m] = np.where(table.valid, 1.0, 0.0)
+    if not updates:
+        return table
+    merged = {m: updates.get(m, table.metric(m)) for m in (*MULTIPLICATIVE, *WEIGHTED)}
+    epdms = np.where(table.valid, aggregate(merged, weights), 0.0)
+    return replace(table, **updates, epdms=epdms)
+
+
+@dataclass
+class SceneContext:
+    """Everything about one scene that does not depend on the candidates."""
+
+    mode: str
+    geom: MapGeometry
+    route: RouteGeometry
+    tracks: AgentTracks
+    agent_objects: list
+    start: InitialState
+    ego_length_m: float
+    ego_width_m: float
+    history_xy_m: np.ndarray
+    history_heading_rad: np.ndarray
+    proposals: Proposals
+    reference_progress_m: float | None = None
+    """Largest progress × NC·DAC·DDC·TLC over the reference proposals, once scored."""
+
+
+@dataclass
+class _Rows:
+    """Unaggregated metrics of R simulated rows."""
+
+    states: SimulatedStates
+    flags: AreaFlags
+    collisions: CollisionResult
+    nc: np.ndarray
+    dac: np.ndarray
+    ddc: np.ndarray
+    tlc: np.ndarray
+    ttc: np.ndarray
+    lk: np.ndarray
+    hc: np.ndarray
+    progress_m: np.ndarray
+
+    @property
+    def multiplicative(self) -> np.ndarray:
+        return self.nc * self.dac * self.ddc * self.tlc
+
+
+def straight_route(length_m: float) -> Route:
+    """Fallback navigation route: straight ahead along the ego heading."""
+    return Route((), np.array([[-10.0, 0.0], [length_m, 0.0]]))
+
+
+class EPDMScorer:
+    """`EPDMScorer(config, mode).score(scene, trajectories (K, 8, 3), previous=None) -> ScoreTable`."""
+
+    def __init__(self, config: ScoringConfig | str | Path | Mapping | None = None, mode: Mode = "eval",
+                 forecaster: Forecaster | None = None, collision_checker=None, cache_size: int = 8):
+        if mode not in ("eval", "rank"):
+            raise ValueError(f"mode: expected 'eval' or 'rank', got {mode!r}")
+        self.config = load_scoring_config(config) if not isinstance(config, ScoringConfig) else config
+        self.mode = mode
+        self.forecaster = forecaster or make_forecaster(self.config.forecast.kind)
+        self.checker = collision_checker or FclCollisionChecker(self.config.collision, self.config.ttc,
+                                                                self.config.sim.dt_s)
+        self._cache: OrderedDict = OrderedDict()
+        self._cache_size = cache_size
+
+    # ------------------------------------------------------------------ per-scene context
+    def context(self, scene: Scene) -> SceneContext:
+        """The cached per-scene geometry for this scorer's mode (built on first use)."""
+        truth = scene.truth if self.mode == "eval" else None
+        key = (id(scene.map), id(scene.agents), id(scene.ego), id(truth))
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is scene.map and hit[1] is scene.agents and hit[2] is scene.ego \
+                and hit[3] is truth:
+            self._cache.move_to_end(key)
+            return hit[4]
+        ctx = self._build_context(scene)
+        self._cache[key] = (scene.map, scene.agents, scene.ego, truth, ctx)
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return ctx
+
+    def _build_context(self, scene: Scene) -> SceneContext:
+        cfg = self.config
+        geom = MapGeometry(scene.map)
+        forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s)
+        if self.mode == "eval":
+            truth = scene.require_truth()
+            route = truth.route
+            tracks = tracks_from_futures(scene.agents, truth.agent_futures)
+        else:
+            route = None
+            if geom.lanes:
+                route = route_from_command(geom.lanes_by_id, geom.lane_index, np.zeros(2), 0.0, scene.command,
+                                           cfg.route.command_route_min_length_m)
+            route = route or straight_route(cfg.route.fallback_length_m)
+            tracks = forecast
+        route_geom = RouteGeometry(geom, route)
+        start = initial_state_at(scene.ego, -1)
+        hist_xy, hist_h = history_poses(scene.ego, cfg.sim.dt_s, start.yaw_rate_radps)
+        proposals = build_proposals(route_geom, start, scene.ego.length_m, scene.ego.width_m, scene.speed_limit_mps,
+                                    forecast, red_light_stops(scene.map, route_geom), cfg.reference, cfg.sim.dt_s)
+        objects = FclCollisionChecker.agent_objects(tracks) if isinstance(self.checker, FclCollisionChecker) else None
+        return SceneContext(self.mode, geom, route_geom, tracks, objects, start, scene.ego.length_m,
+                            scene.ego.width_m, hist_xy, hist_h, proposals)
+
+    # ------------------------------------------------------------------ scoring
+    def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None) -> ScoreTable:
+        """Score K plans (K, 8, 3) of box-centre poses in the ego frame at t0.
+
+        `previous` is the plan made 0.5 s earlier, (8, 3) in this scene's ego frame, for EC;
+        without it EC is 1.
+        """
+        plans = np.asarray(trajectories, dtype=np.float64)
+        if plans.ndim == 2:
+            plans = plans[None]
+        if plans.ndim != 3 or plans.shape[1:] != (len(FUTURE_TIMES_S), 3):
+            raise ValueError(f"trajectories: expected shape (K, 8, 3), got {np.shape(trajectories)}")
+        ctx = self.context(scene)
+        k = len(plans)
+        valid = np.all(np.isfinite(plans), axis=(1, 2)) & np.all(np.abs(np.nan_to_num(plans)) < MAX_ABS_COORD_M,
+                                                                  axis=(1, 2))
+        safe = np.where(valid[:, None, None], plans, ctx.proposals.poses_xyh[:1])
+        with_reference = ctx.reference_progress_m is None
+        rows = np.concatenate([safe, ctx.proposals.poses_xyh]) if with_reference else safe
+        ev = self._evaluate(ctx, rows)
+        cand = self._subset(ev, slice(0, k))
+        if with_reference:
+            ref = self._subset(ev, slice(k, None))
+            ctx.reference_progress_m = float(np.max(ref.progress_m * ref.multiplicative, initial=0.0))
+
+        own = cand.progress_m * cand.multiplicative
+        normaliser = np.maximum(ctx.reference_progress_m, own)
+        ep = np.where(normaliser > self.config.ep.min_normaliser_m,
+                      np.clip(cand.progress_m / np.maximum(normaliser, 1e-9), 0.0, 1.0), 1.0)
+        ec = self._extended_comfort(scene, ctx, cand.states, previous)
+        metrics = {"nc": cand.nc, "dac": cand.dac, "ddc": cand.ddc, "tlc": cand.tlc, "ep": ep, "ttc": cand.ttc,
+                   "lk": cand.lk, "hc": cand.hc, "ec": ec}
+        metrics = {m: np.where(valid, v, 0.0) for m, v in metrics.items()}
+        epdms = np.where(valid, aggregate(metrics, self.config.weights), 0.0)
+        f = cand.flags
+        return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),
+                          ep_normaliser_m=normaliser, non_drivable=f.non_drivable, multiple_lanes=f.multiple_lanes,
+                          oncoming=f.oncoming, in_intersection=f.in_intersection, states=cand.states,
+                          collisions=cand.collisions, mode=self.mode)
+
+    def score_human(self, scene: Scene) -> ScoreTable:
+        """The recorded human future scored by the same pipeline (eval mode only)."""
+        if self.mode != "eval":
+            raise ValueError("score_human needs mode='eval' (it reads the ground truth)")
+        return self.score(scene, scene.require_truth().ego_future_xyh[None])
+
+    def score_filtered(self, scene: Scene, trajectories: np.ndarray,
+                       previous: np.ndarray | None = None) -> tuple[ScoreTable, ScoreTable]:
+        """(human-filtered table of the candidates, the human's own table)."""
+        human = self.score_human(scene)
+        table = self.score(scene, trajectories, previous)
+        return apply_human_filter(table, human, self.config.weights), human
+
+    def collision_inputs(self, scene: Scene, trajectories: np.ndarray) -> CollisionInputs:
+        """What the collision checker sees for these (finite) plans: for comparing checkers."""
+        ctx = self.context(scene)
+        states, corners, flags = self._states_and_flags(ctx, np.asarray(trajectories, dtype=np.float64))
+        return self._collision_inputs(ctx, states, flags)
+
+    # ------------------------------------------------------------------ stages
+    def _states_and_flags(self, ctx: SceneContext, plans: np.ndarray):
+        cfg = self.config
+        states = simulate_plans(plans, ctx.start, ctx.ego_length_m, cfg.sim)
+        corners = box_corners(states.xy_m, states.heading_rad, ctx.ego_length_m, ctx.ego_width_m)
+        flags = area_flags(ctx.geom, ctx.route, corners, states.xy_m, cfg.area.drivable_tolerance_m)
+        return states, corners, flags
+
+    @staticmethod
+    def _collision_inputs(ctx: SceneContext, states: SimulatedStates, flags: AreaFlags) -> CollisionInputs:
+        return CollisionInputs(states.poses_xyh(), states.speed_mps, ctx.ego_length_m, ctx.ego_width_m,
+                               flags.multiple_lanes | flags.non_drivable,
+                               flags.multiple_lanes | flags.non_drivable | flags.in_intersection, ctx.tracks)
+
+    def _evaluate(self, ctx: SceneContext, plans: np.ndarray) -> _Rows:
+        states, corners, flags = self._states_and_flags(ctx, plans)
+        dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
+        ddc = self._ddc(states.xy_m, flags)
+        tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
+        inp = self._collision_inputs(ctx, states, flags)
+        if isinstance(self.checker, FclCollisionChecker):
+            col = self.checker.check(inp, ctx.agent_objects)
+        else:
+            col = self.checker.check(inp)
+        s = ctx.route.project(states.xy_m[:, [0, -1]])
+        progress = np.maximum(0.0, s[:, 1] - s[:, 0])
+        lk = self._lane_keeping(ctx.route.distance(states.xy_m), flags.in_intersection)
+        hc = self._history_comfort(ctx, states)
+        return _Rows(states, flags, col, col.nc, dac, ddc, tlc, col.ttc, lk, hc, progress)
+
+    @staticmethod
+    def _subset(ev: _Rows, index) -> _Rows:
+        f = ev.flags
+        c = ev.collisions
+        return _Rows(ev.states.subset(index),
+                     AreaFlags(f.non_drivable[index], f.multiple_lanes[index], f.oncoming[index],
+                               f.in_intersection[index]),
+                     CollisionResult(c.nc[index], c.first_step[index], c.kind[index], c.at_fault[index], c.ttc[index],
+                                     c.ttc_step[index], c.ignored_agents, c.pairs_tested),
+                     ev.nc[index], ev.dac[index], ev.ddc[index], ev.tlc[index], ev.ttc[index], ev.lk[index],
+                     ev.hc[index], ev.progress_m[index])
+
+    def _ddc(self, xy_m: np.ndarray, flags: AreaFlags) -> np.ndarray:
+        """Largest distance driven ONCOMING (and not IN_INTERSECTION) within any window of states."""
+        cfg = self.config.ddc
+        step = np.zeros(xy_m.shape[:2])
+        step[:, 1:] = np.linalg.norm(np.diff(xy_m, axis=1), axis=-1)
+        step = np.where(flags.oncoming & ~flags.in_intersection, step, 0.0)
+        cum = np.concatenate([np.zeros((len(step), 1)), np.cumsum(step, axis=1)], axis=1)
+        w = min(cfg.window_steps, step.shape[1])
+        worst = np.max(cum[:, w:] - cum[:, :-w], axis=1)
+        return np.where(worst < cfg.full_score_below_m, 1.0, np.where(worst < cfg.half_score_below_m, 0.5, 0.0))
+
+    def _lane_keeping(self, distance_m: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
+        """0 once the centre stays off the route centerline for `max_steps` consecutive counted steps."""
+        cfg = self.config.lk
+        over = distance_m > cfg.max_offset_m
+        count = np.zeros(len(distance_m), dtype=np.int64)
+        fail = np.zeros(len(distance_m), dtype=bool)
+        for t in range(distance_m.shape[1]):
+            count = np.where(in_intersection[:, t], count, np.where(over[:, t], count + 1, 0))
+            fail |= count >= cfg.max_steps
+        return (~fail).astype(np.float64)
+
+    def _history_comfort(self, ctx: SceneContext, states: SimulatedStates) -> np.ndarray:
+        r = len(states)
+        xy = np.concatenate([np.broadcast_to(ctx.history_xy_m, (r,) + ctx.history_xy_m.shape), states.xy_m], axis=1)
+        h = np.concatenate([np.broadcast_to(ctx.history_heading_rad, (r, len(ctx.history_heading_rad))),
+                            states.heading_rad], axis=1)
+        series = comfort_series_batch(xy, h, states.dt_s)
+        b = self.config.history_comfort
+        ok = (series["lon_accel_mps2"].min(1) > b.lon_accel_min_mps2) & (
+            series["lon_accel_mps2"].max(1) < b.lon_accel_max_mps2)
+        for name, bound in (("lat_accel_mps2", b.lat_accel_mps2), ("jerk_mps3", b.jerk_mps3),
+                            ("lon_jerk_mps3", b.lon_jerk_mps3), ("yaw_rate_radps", b.yaw_rate_radps),
+                            ("yaw_accel_radps2", b.yaw_accel_radps2)):
+            ok &= np.abs(series[name]).max(1) < bound
+        return ok.astype(np.float64)
+
+    def _extended_comfort(self, scene: Scene, ctx: SceneContext, states: SimulatedStates,
+                          previous: np.ndarray | None) -> np.ndarray:
+        """EC against the previous plan's simulation over their common states (1 without one)."""
+        k = len(states)
+        if previous is None:
+            return np.ones(k)
+        prev = np.asarray(previous, dtype=np.float64).reshape(1, len(FUTURE_TIMES_S), 3)
+        if not np.all(np.isfinite(prev)) or np.any(np.abs(prev) >= MAX_ABS_COORD_M):
+            return np.ones(k)
+        cfg = self.config.extended_comfort
+        prev_states = simulate_plans(prev, initial_state_at(scene.ego, -2), ctx.ego_length_m, self.config.sim)
+        n = cfg.overlap_states
+        shift = states.xy_m.shape[1] - n
+        cur = comfort_series_batch(states.xy_m, states.heading_rad, states.dt_s)
+        old = comfort_series_batch(prev_states.xy_m, prev_states.heading_rad, states.dt_s)
+
+        def rms(a, b):
+            return np.sqrt(np.mean((a[:, :n] - b[:, shift:shift + n]) ** 2, axis=1))
+
+        acc_c = np.hypot(cur["lon_accel_mps2"], cur["lat_accel_mps2"])
+        acc_o = np.hypot(old["lon_accel_mps2"], old["lat_accel_mps2"])
+        ok = rms(acc_c, acc_o) <= cfg.accel_rms_mps2
+        ok &= rms(cur["jerk_mps3"], old["jerk_mps3"]) <= cfg.jerk_rms_mps3
+        ok &= rms(cur["yaw_rate_radps"], old["yaw_rate_radps"]) <= cfg.yaw_rate_rms_radps
+        ok &= rms(cur["yaw_accel_radps2"], old["yaw_accel_radps2"]) <= cfg.yaw_accel_rms_radps2
+        return ok.astype(np.float64)

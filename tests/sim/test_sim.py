@@ -1,0 +1,98 @@
+import numpy as np
+
+from hybridplan.data.synthetic import curve, straight_road
+from hybridplan.sim import InitialState, SimConfig, simulate_plans
+from hybridplan.sim.simulate import initial_state_at, interpolate_plans
+from hybridplan.sim.tracker import BatchLQR, LQRParams
+
+
+def _plan(speed, y=0.0):
+    t = np.arange(1, 9) * 0.5
+    return np.column_stack([speed * t, np.full(8, y), np.zeros(8)])
+
+
+def test_straight_constant_speed_is_tracked_exactly():
+    start = InitialState(np.zeros(2), 0.0, 10.0, 0.0)
+    sim = simulate_plans(_plan(10.0)[None], start, 4.8)
+    t = np.arange(41) * 0.1
+    np.testing.assert_allclose(sim.xy_m[0, :, 0], 10.0 * t, atol=1e-9)
+    np.testing.assert_allclose(sim.xy_m[0, :, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(sim.heading_rad[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(sim.speed_mps[0], 10.0, atol=1e-9)
+    assert sim.xy_m.shape == (1, 41, 2)
+
+
+def test_candidates_are_independent_in_a_batch():
+    start = InitialState(np.zeros(2), 0.0, 8.0, 0.0)
+    plans = np.stack([_plan(8.0), _plan(4.0, 1.0), _plan(12.0, -1.0)])
+    batch = simulate_plans(plans, start, 4.8)
+    for k in range(3):
+        single = simulate_plans(plans[k:k + 1], start, 4.8)
+        np.testing.assert_allclose(batch.xy_m[k], single.xy_m[0], atol=1e-12)
+
+
+def test_stop_plan_stays_stopped_and_lane_change_converges():
+    start = InitialState(np.zeros(2), 0.0, 0.0, 0.0)
+    sim = simulate_plans(np.zeros((1, 8, 3)), start, 4.8)
+    assert np.abs(sim.xy_m).max() < 1e-9
+    start = InitialState(np.zeros(2), 0.0, 10.0, 0.0)
+    sim = simulate_plans(_plan(10.0, 1.0)[None], start, 4.8)
+    assert abs(sim.xy_m[0, -1, 1] - 1.0) < 0.2
+    assert abs(sim.xy_m[0, -1, 0] - 40.0) < 0.5
+
+
+def test_curve_is_followed_within_half_a_metre():
+    scene = curve()
+    sim = simulate_plans(scene.truth.ego_future_xyh[None], initial_state_at(scene.ego), scene.ego.length_m)
+    err = np.linalg.norm(sim.xy_m[0, 5::5] - scene.truth.ego_future_xyh[:, :2], axis=1)
+    assert err.max() < 0.5
+
+
+def test_interpolation_prepends_start_and_hits_poses():
+    start = InitialState(np.array([1.0, 2.0]), 0.1, 5.0, 0.0)
+    plans = _plan(5.0)[None]
+    xy, h = interpolate_plans(plans, start)
+    np.testing.assert_allclose(xy[0, 0], [1.0, 2.0])
+    np.testing.assert_allclose(xy[0, 5::5], plans[0, :, :2])
+    np.testing.assert_allclose(h[0, 0], 0.1)
+
+
+def test_lateral_lqr_closed_form_matches_brute_force_linear_model():
+    rng = np.random.default_rng(1)
+    k, dt, wb = 3, 0.1, 2.9
+    h = np.cumsum(rng.normal(0, 0.02, (k, 41)), axis=1)
+    xy = np.cumsum(np.stack([np.cos(h), np.sin(h)], -1) * 0.5, axis=1)
+    lqr = BatchLQR(xy, h, dt, wb, LQRParams())
+    step = 7
+    x, y = xy[:, step, 0] + 0.3, xy[:, step, 1] - 0.2
+    hh, sp, d = h[:, step] + 0.05, np.full(k, 4.5), np.array([0.02, -0.01, 0.0])
+    accel, rate = lqr.controls(step, x, y, hh, sp, d)
+    for i in range(k):
+        hr = h[i, step]
+        lat0 = -np.sin(hr) * (x[i] - xy[i, step, 0]) + np.cos(hr) * (y[i] - xy[i, step, 1])
+
+        def cost(u):
+            lat, he, de = lat0, hh[i] - hr, d[i]
+            for j in range(10):
+                v = sp[i] + accel[i] * dt * j
+                kap = lqr.curvature[i, min(step + j, 39)]
+                lat, he, de = lat + v * dt * he, he + v * dt * de / wb - v * dt * kap, de + dt * u
+            return lat ** 2 + 10 * he ** 2 + u ** 2
+
+        grid = np.linspace(rate[i] - 0.05, rate[i] + 0.05, 201)
+        assert abs(grid[np.argmin([cost(u) for u in grid])] - rate[i]) < 1e-3
+
+
+def test_initial_state_from_scene():
+    scene = straight_road(speed_mps=9.0)
+    st = initial_state_at(scene.ego)
+    assert st.speed_mps == 9.0 and st.yaw_rate_radps == 0.0
+    prev = initial_state_at(scene.ego, -2)
+    np.testing.assert_allclose(prev.xy_m, [-4.5, 0.0])
+
+
+def test_sim_config_rejects_unknown_keys():
+    import pytest
+    from hybridplan.config import ConfigError, load_config
+    with pytest.raises(ConfigError, match="lqr.q_longitudinl"):
+        load_config(SimConfig, {"lqr": {"q_longitudinl": 3}})
