@@ -28,15 +28,14 @@ def main() -> None:
     scenes = [scenes[i] for i in np.linspace(0, len(scenes) - 1, args.scenes).astype(int)]
     base = HybridPlanner.from_config(CONFIG_DIR / "planner.yaml")
     tuned = HybridPlanner.from_config(CONFIG_DIR / "planner.yaml", overrides=[f"{args.key}={args.value}"])
-    judge = EPDMScorer(load_config(ScoringConfig, CONFIG_DIR / "scoring.yaml"))
+    judge = EPDMScorer(load_config(ScoringConfig, CONFIG_DIR / "scoring.yaml"), mode="eval")
     print(f"{'scene':<28}{'chosen base':>12}{'chosen tuned':>13}{'EPDMS base':>11}{'EPDMS tuned':>12}")
     totals = np.zeros(2)
     for scene in scenes:
         a, b = base.plan(scene), tuned.plan(scene)
-        scores = judge.score(scene, np.stack([a.trajectory_xyh, b.trajectory_xyh]), mode="eval").sub_scores()
-        totals += scores["EPDMS"]
-        print(f"{scene.scene_id:<28}{a.chosen_index:>12}{b.chosen_index:>13}"
-              f"{scores['EPDMS'][0]:>11.3f}{scores['EPDMS'][1]:>12.3f}")
+        epdms = judge.score(scene, np.stack([a.trajectory_xyh, b.trajectory_xyh])).epdms
+        totals += epdms
+        print(f"{scene.scene_id:<28}{a.chosen_index:>12}{b.chosen_index:>13}{epdms[0]:>11.3f}{epdms[1]:>12.3f}")
     print(f"mean EPDMS: base {totals[0] / len(scenes):.3f}, {args.key}={args.value}: {totals[1] / len(scenes):.3f}")
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import Field
 
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config
-from hybridplan.scene import Scene
+from hybridplan.scene import FUTURE_TIMES_S, Scene
 
 PROJECT_ROOT = CONFIG_DIR.parent
 GATES = ("NC", "DAC", "DDC", "TLC")
@@ -122,11 +122,7 @@ class HybridPlanner:
                 self.model_error = f"{type(exc).__name__}: {exc}"
         from hybridplan.scoring import EPDMScorer, ScoringConfig
 
-        scoring_cfg = load_config(ScoringConfig, resolve_path(config.scorer.config))
-        self.scorer = EPDMScorer(scoring_cfg)
-        from hybridplan.scoring.pdm import PDMClosedPlanner
-
-        self.pdm = PDMClosedPlanner(scoring_cfg)
+        self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config)), mode="rank")
         self.smoother = None
         if config.smoother.enabled:
             from solvers import KinematicSmoother, SolverConfig
@@ -181,11 +177,8 @@ class HybridPlanner:
         else:
             if props is not None:
                 fallbacks.append("model_output_not_finite")
-            source = "pdm_closed"
-            cands = self.pdm.proposals(scene)
-            anchors, labels, conf = cands, ("pdm",) * len(cands), np.zeros(len(cands))
-            if self.config.model.enabled and not fallbacks:
-                fallbacks.append("model_disabled")
+            cands, source = self._fallback_proposals(scene, fallbacks)
+            anchors, labels, conf = cands, (source,) * len(cands), np.zeros(len(cands))
         timings["proposals"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
@@ -205,16 +198,23 @@ class HybridPlanner:
         return PlanResult(final, raw, np.asarray(cands), np.asarray(anchors), labels, conf, sub, ranking, best,
                           smoothed, fallbacks, timings, unsafe, source)
 
+    def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
+        """PDM-Closed proposals (the rank scorer's reference set), else constant velocity."""
+        if self.config.fallback.pdm_closed:
+            try:
+                return np.asarray(self.scorer.context(scene).proposals.poses_xyh), "pdm_closed"
+            except Exception as exc:
+                fallbacks.append(f"pdm_closed_failed: {type(exc).__name__}: {exc}")
+        return constant_velocity_plan(scene)[None], "constant_velocity"
+
     def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, fallbacks: list[str]):
-        w = self.config.ranking
         if not self.config.scorer.enabled:
             return {}, conf.copy()
         try:
-            table = self.scorer.score(scene, cands, mode="rank")
+            sub = sub_scores(self.scorer.score(scene, cands))
         except Exception as exc:
             fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
             return {}, conf.copy()
-        sub = table.sub_scores()
         return sub, self.ranking_score(sub, conf)
 
     def ranking_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
@@ -242,7 +242,7 @@ class HybridPlanner:
         out = np.asarray(res.xyh, dtype=np.float64)
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:
-                check = self.scorer.score(scene, out[None], mode="rank").sub_scores()
+                check = sub_scores(self.scorer.score(scene, out[None]))
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False
@@ -253,6 +253,17 @@ class HybridPlanner:
                 fallbacks.append("smoothing_rejected: the re-check scored it worse; raw winner kept")
                 return raw, False
         return out, True
+
+
+def sub_scores(table) -> dict[str, np.ndarray]:
+    """A ScoreTable's metrics keyed by their upper-case names (NC … EC, EPDMS)."""
+    return {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in (*GATES, *WEIGHTED, "EPDMS")}
+
+
+def constant_velocity_plan(scene: Scene) -> np.ndarray:
+    """Keep the current speed and heading for 4 s: (8, 3) poses."""
+    x = max(0.0, scene.ego.speed_mps) * FUTURE_TIMES_S
+    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
 
 
 def _finite(x) -> bool:

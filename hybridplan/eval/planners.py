@@ -12,7 +12,8 @@ from typing import Callable
 
 import numpy as np
 
-from hybridplan.scene import FUTURE_TIMES_S, Scene
+from hybridplan.planner import constant_velocity_plan
+from hybridplan.scene import Scene
 
 
 class UnknownPlannerError(ValueError):
@@ -26,13 +27,6 @@ class NamedPlanner:
     reads_truth: bool = False
     reset: Callable[[], None] = lambda: None
     """Forget state carried between calls (the smoother's warm start) so results do not depend on order."""
-
-
-def constant_velocity_plan(scene: Scene) -> np.ndarray:
-    """Keep the current speed and heading for 4 s."""
-    v = max(0.0, scene.ego.speed_mps)
-    x = v * FUTURE_TIMES_S
-    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
 
 
 def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
@@ -75,12 +69,10 @@ def make_planner(spec: str, planner_config: str | None = None) -> NamedPlanner:
         mlp = EgoMLPPolicy.from_checkpoint(resolve_path(opts.get("checkpoint", "checkpoints/ego_mlp.pt")))
         return NamedPlanner(spec, mlp.plan)
     if name == "pdm_closed":
-        from hybridplan.config import load_config
         from hybridplan.planner import resolve_path
-        from hybridplan.scoring import ScoringConfig
         from hybridplan.scoring.pdm import PDMClosedPlanner
 
-        pdm = PDMClosedPlanner(load_config(ScoringConfig, resolve_path(opts.get("config", "configs/scoring.yaml"))))
+        pdm = PDMClosedPlanner(resolve_path(opts.get("config", "configs/scoring.yaml")))
         return NamedPlanner(spec, pdm.plan)
     if name == "static_anchors":
         return _policy_planner(spec, "checkpoints/static_anchors.pt", opts)

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from hybridplan.config import CONFIG_DIR, load_config
 from hybridplan.data.cache import SampleRow, SceneCache, build_cache
 from hybridplan.scene import Scene
+from hybridplan.scoring import apply_human_filter
 
 METRICS = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC", "EC", "EPDMS")
 FILTERED = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC")
@@ -60,17 +61,6 @@ def to_current_frame(prev: Scene, scene: Scene, traj_xyh: np.ndarray) -> np.ndar
     return np.column_stack([xy, heading])
 
 
-def human_filter(sub: dict[str, float], human: dict[str, float], weights: dict[str, float]) -> dict[str, float]:
-    """Set a metric to 1 where the human scores exactly 0 on it (never EC); recompute EPDMS."""
-    out = dict(sub)
-    for m in FILTERED:
-        if human[m] == 0.0:
-            out[m] = 1.0
-    gate = out["NC"] * out["DAC"] * out["DDC"] * out["TLC"]
-    out["EPDMS"] = gate * sum(weights[m] * out[m] for m in weights) / sum(weights.values())
-    return out
-
-
 class _Worker:
     """Holds the planners, scorer and cache of one process."""
 
@@ -79,14 +69,11 @@ class _Worker:
         from hybridplan.scoring import EPDMScorer, ScoringConfig
 
         self.cache = SceneCache(job.cache_root)
-        cfg = load_config(ScoringConfig, job.scoring_config)
-        self.scorer = EPDMScorer(cfg)
-        self.weights = cfg.epdms_weights()
+        self.scorer = EPDMScorer(load_config(ScoringConfig, job.scoring_config), mode="eval")
         self.planners = [make_planner(spec, job.planner_config) for spec in job.planners]
 
-    def _score(self, scene: Scene, traj: np.ndarray, previous: np.ndarray | None) -> dict[str, float]:
-        table = self.scorer.score(scene, np.asarray(traj, dtype=np.float64)[None], previous=previous, mode="eval")
-        return {m: float(v[0]) for m, v in table.sub_scores().items() if m in METRICS}
+    def _score(self, scene: Scene, traj: np.ndarray, previous: np.ndarray | None):
+        return self.scorer.score(scene, np.asarray(traj, dtype=np.float64)[None], previous=previous)
 
     def run(self, row: SampleRow) -> list[dict]:
         scene = self.cache.scene(row)
@@ -112,9 +99,11 @@ class _Worker:
                     previous = to_current_frame(prev, scene, np.asarray(planner.plan(prev_view), dtype=np.float64))
                 except Exception as exc:
                     error = f"previous plan: {type(exc).__name__}: {exc}"
-            raw = self._score(scene, traj, previous)
+            table = self._score(scene, traj, previous)
             # the human row is the recorded future scored as is; every other row gets the human filter
-            sub = raw if planner.reads_truth else human_filter(raw, human, self.weights)
+            if not planner.reads_truth:
+                table = apply_human_filter(table, human, self.scorer.config.weights)
+            sub = {m.upper(): v for m, v in table.row(0).items()}
             out.append({"sample": f"{row.stem}:{row.ego_id}:{row.t0_step}", "map": row.map_name,
                         "planner": planner.name, **{m: sub[m] for m in METRICS}, "latency_ms": latency_ms,
                         "has_previous": prev is not None, "error": error})

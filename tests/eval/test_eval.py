@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, human_filter, open_data
+from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, open_data
 
 FILES = ["DEU_Muc-2_1_T-1.xml", "USA_US101-10_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
 PLANNERS = "human,constant_velocity,pdm_closed,hybrid"
@@ -63,25 +63,16 @@ def test_human_row_is_the_scorer_on_recorded_futures(three_files, tmp_path):
     cache = open_data(three_files, tmp_path)
     rows = evenly_spread(cache.split("all"), 5)
     per_sample = evaluate(cache, rows, ["human"], progress=False)
-    scorer = EPDMScorer(load_config(ScoringConfig, CONFIG_DIR / "scoring.yaml"))
+    scorer = EPDMScorer(load_config(ScoringConfig, CONFIG_DIR / "scoring.yaml"), mode="eval")
     for row, res in zip(rows, per_sample):
         scene = cache.scene(row)
         prev = cache.previous(scene)
         previous = to_current_frame(prev, scene, prev.truth.ego_future_xyh)
-        direct = scorer.score(scene, scene.truth.ego_future_xyh[None], previous=previous, mode="eval").sub_scores()
-        for m in ("NC", "DAC", "DDC", "EP", "TTC", "LK", "HC", "EC", "EPDMS"):
-            assert res[m] == pytest.approx(float(direct[m][0]))
+        direct = scorer.score(scene, scene.truth.ego_future_xyh[None], previous=previous).row(0)
+        for m in ("nc", "dac", "ddc", "ep", "ttc", "lk", "hc", "ec", "epdms"):
+            assert res[m.upper()] == pytest.approx(direct[m])
     agg = aggregate(per_sample, ["human"])
     assert agg["planners"]["human"]["samples"] == 5
-
-
-def test_human_filter():
-    weights = {"EP": 5, "TTC": 5, "LK": 2, "HC": 2, "EC": 2}
-    sub = dict(NC=1.0, DAC=0.0, DDC=1.0, TLC=1.0, EP=0.5, TTC=0.0, LK=1.0, HC=1.0, EC=0.0, EPDMS=0.0)
-    human = dict(NC=1.0, DAC=0.0, DDC=1.0, TLC=1.0, EP=1.0, TTC=0.0, LK=1.0, HC=1.0, EC=0.0)
-    out = human_filter(sub, human, weights)
-    assert out["DAC"] == 1.0 and out["TTC"] == 1.0 and out["EC"] == 0.0   # EC never filtered
-    assert out["EPDMS"] == pytest.approx((5 * 0.5 + 5 * 1 + 2 + 2 + 0) / 16)
 
 
 def test_evenly_spread_is_deterministic():
