@@ -10,7 +10,8 @@ NAVSIM's HC metric differentiates the ego states with Savitzky-Golay filters
 * yaw acceleration: second derivative of the unwrapped heading, window 5, order 3.
 
 Here the states are (x, y, heading) poses only, so the raw acceleration comes from positions:
-velocity ``v = np.gradient(xy, dt)`` and acceleration ``a = np.gradient(v, dt)`` (world frame),
+velocity ``v = np.gradient(xy, dt, edge_order=2)`` and acceleration ``a = np.gradient(v, dt,
+edge_order=2)`` (world frame, exact for constant-acceleration motion, also at the ends),
 projected on the body axes of each pose's heading, ``a_lon = a·(cos ψ, sin ψ)`` and
 ``a_lat = a·(-sin ψ, cos ψ)``, then filtered as above. Every step is linear in the positions,
 so the filters are applied as cached matrices built by `savgol_filter` itself (same numbers,
@@ -31,6 +32,8 @@ from scipy.signal import savgol_filter
 
 __all__ = [
     "ComfortBounds",
+    "ComfortOperators",
+    "comfort_operators",
     "comfort_series",
     "comfort_metrics",
     "comfort_violations",
@@ -71,13 +74,42 @@ class ComfortBounds:
         return replace(self, **{f.name: getattr(self, f.name) * factor for f in fields(self)})
 
 
-@lru_cache(maxsize=64)
+@dataclass(frozen=True)
+class ComfortOperators:
+    """The metric's linear maps for series of n samples: ``M @ x`` equals the scipy call."""
+
+    gradient: np.ndarray
+    """``np.gradient(·, dt, edge_order=2)``."""
+    accel_smooth: np.ndarray
+    """``savgol_filter(·, 8, 2)`` (window clipped to n)."""
+    jerk: np.ndarray
+    """``savgol_filter(·, 15, 2, deriv=1, delta=dt)``."""
+    yaw_rate: np.ndarray
+    """``savgol_filter(·, 5, 2, deriv=1, delta=dt)``."""
+    yaw_accel: np.ndarray
+    """``savgol_filter(·, 5, 3, deriv=2, delta=dt)``."""
+
+
 def _savgol_matrix(n: int, window: int, order: int, deriv: int, dt_s: float) -> np.ndarray:
-    """The (n, n) matrix M with ``M @ x == savgol_filter(x, ...)`` for every series x of length n."""
-    window = min(window, n)
-    matrix = savgol_filter(np.eye(n), window, order, deriv=deriv, delta=dt_s, axis=0)
+    matrix = savgol_filter(np.eye(n), min(window, n), order, deriv=deriv, delta=dt_s, axis=0)
     matrix.setflags(write=False)
     return matrix
+
+
+@lru_cache(maxsize=32)
+def comfort_operators(n: int, dt_s: float) -> ComfortOperators:
+    """The (n, n) matrices of the comfort metric, built once per (n, dt_s) with `savgol_filter`."""
+    if n < MIN_SAMPLES:
+        raise ValueError(f"n: need at least {MIN_SAMPLES} samples, got {n}")
+    gradient = np.gradient(np.eye(n), dt_s, axis=0, edge_order=2)
+    gradient.setflags(write=False)
+    return ComfortOperators(
+        gradient=gradient,
+        accel_smooth=_savgol_matrix(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s),
+        jerk=_savgol_matrix(n, JERK_WINDOW, JERK_ORDER, 1, dt_s),
+        yaw_rate=_savgol_matrix(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s),
+        yaw_accel=_savgol_matrix(n, YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER, 2, dt_s),
+    )
 
 
 def _check_inputs(xy_m, heading_rad, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -104,23 +136,20 @@ def comfort_series(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> di
     ``yaw_accel_radps2``.
     """
     xy, heading = _check_inputs(xy_m, heading_rad, dt_s)
-    n, dt_s = len(xy), float(dt_s)
-    accel_xy = np.gradient(np.gradient(xy, dt_s, axis=0), dt_s, axis=0)
+    ops = comfort_operators(len(xy), float(dt_s))
+    accel_xy = ops.gradient @ (ops.gradient @ xy)
     cos_h, sin_h = np.cos(heading), np.sin(heading)
     lon_raw = cos_h * accel_xy[:, 0] + sin_h * accel_xy[:, 1]
     lat_raw = -sin_h * accel_xy[:, 0] + cos_h * accel_xy[:, 1]
-    smooth = _savgol_matrix(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s)
-    jerk = _savgol_matrix(n, JERK_WINDOW, JERK_ORDER, 1, dt_s)
-    lon_accel = smooth @ lon_raw
-    accel_norm = smooth @ np.hypot(lon_raw, lat_raw)
+    lon_accel = ops.accel_smooth @ lon_raw
     unwrapped = np.unwrap(heading)
     return {
         "lon_accel_mps2": lon_accel,
-        "lat_accel_mps2": smooth @ lat_raw,
-        "jerk_mps3": jerk @ accel_norm,
-        "lon_jerk_mps3": jerk @ lon_accel,
-        "yaw_rate_radps": _savgol_matrix(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s) @ unwrapped,
-        "yaw_accel_radps2": _savgol_matrix(n, YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER, 2, dt_s) @ unwrapped,
+        "lat_accel_mps2": ops.accel_smooth @ lat_raw,
+        "jerk_mps3": ops.jerk @ (ops.accel_smooth @ np.hypot(lon_raw, lat_raw)),
+        "lon_jerk_mps3": ops.jerk @ lon_accel,
+        "yaw_rate_radps": ops.yaw_rate @ unwrapped,
+        "yaw_accel_radps2": ops.yaw_accel @ unwrapped,
     }
 
 
