@@ -288,23 +288,24 @@ def format_score_table(result: PlanResult, top: int = 10) -> str:
     return "\n".join(lines)
 
 
-def stage_latency_report(data: str, n_scenes: int = 50, config=None) -> str:
-    """Median and p95 latency per stage of `plan()` over real scenes from `data` (a file or folder)."""
-    from hybridplan.data import load_commonroad
-
-    path = Path(data)
-    files = sorted(path.glob("*.xml")) if path.is_dir() else [path]
-    scenes: list[Scene] = []
-    for f in files[:: max(1, len(files) // 10)]:
-        got = load_commonroad(f)
-        scenes.extend(got[:: max(1, len(got) // max(1, n_scenes // 10))])
-        if len(scenes) >= n_scenes:
-            break
-    planner = HybridPlanner.from_config(config)
+def stage_latency(planner: "HybridPlanner", scenes: Sequence[Scene]) -> dict[str, dict[str, float]]:
+    """Median and p95 ms of each stage of `plan()` over `scenes` (one warm-up call first)."""
     planner.plan(scenes[0])
-    rows = [planner.plan(s).timings_ms for s in scenes[:n_scenes]]
-    lines = [f"{'stage':<12}{'median ms':>10}{'p95 ms':>10}   ({len(rows)} scenes)"]
-    for stage in rows[0]:
-        vals = np.array([r[stage] for r in rows])
-        lines.append(f"{stage:<12}{np.median(vals):>10.2f}{np.percentile(vals, 95):>10.2f}")
+    rows = []
+    for scene in scenes:
+        t = time.perf_counter()
+        res = planner.plan(scene)
+        rows.append({**res.timings_ms, "plan": (time.perf_counter() - t) * 1e3})
+    return {stage: {"median_ms": float(np.median([r[stage] for r in rows])),
+                    "p95_ms": float(np.percentile([r[stage] for r in rows], 95))} for stage in rows[0]}
+
+
+def stage_latency_report(data: str, n_scenes: int = 50, config=None) -> str:
+    """A printable table of `stage_latency` over real scenes from `data` (a CommonRoad file or folder)."""
+    from hybridplan.data.commonroad import spread_scenes
+
+    scenes = spread_scenes(data, n_scenes)
+    stats = stage_latency(HybridPlanner.from_config(config), scenes)
+    lines = [f"{'stage':<12}{'median ms':>10}{'p95 ms':>10}   ({len(scenes)} scenes, this machine)"]
+    lines += [f"{k:<12}{v['median_ms']:>10.2f}{v['p95_ms']:>10.2f}" for k, v in stats.items()]
     return "\n".join(lines)

@@ -451,3 +451,19 @@ def load_commonroad(path: str | Path, config: DataConfig | dict | str | None = N
         out.report.merge(rep)
         out.extend(scenes)
     return out
+
+
+def spread_scenes(path: str | Path, n: int, per_file: int = 10) -> list[Scene]:
+    """About `n` scenes from a CommonRoad folder: up to `per_file` evenly spaced samples from
+    every stride-th file first, then from the files in between (deterministic)."""
+    path = Path(path)
+    files = iter_files(path) if path.is_dir() else [path]
+    stride = max(1, len(files) // max(1, n // per_file))
+    scenes: list[Scene] = []
+    for offset in range(stride):
+        for file in files[offset::stride]:
+            got = load_commonroad(file)
+            scenes.extend(got[:: max(1, len(got) // per_file)][:per_file])
+            if len(scenes) >= n:
+                return scenes[:n]
+    return scenes

@@ -206,7 +206,7 @@ def write_outputs(out: Path, rows: list[dict], results: dict, title: str, labels
         writer.writerows(rows)
 
 
-HEAD_ABLATION = (("none", "checkpoints/ablation/heads_none.pt"), ("+BEV", "checkpoints/ablation/heads_bev.pt"),
+HEAD_ABLATION = (("none", "checkpoints/static_anchors.pt"), ("+BEV", "checkpoints/ablation/heads_bev.pt"),
                  ("+objects", "checkpoints/ablation/heads_bev_objects.pt"),
                  ("+map", "checkpoints/ablation/heads_bev_objects_map.pt"), ("+command", "checkpoints/anchdrive.pt"))
 

@@ -138,8 +138,9 @@ def test_scorer_failure_uses_model_confidence(monkeypatch):
 
 def test_all_unsafe_takes_least_bad_and_flags():
     planner = HybridPlanner.from_config()
-    # a stopped car overlapping the ego's front at t0: every candidate is an at-fault collision
-    scene = synthetic.straight_road(n_lanes=1, agents=[synthetic.AgentSpec((3.0, 0.0))])
+    # the only lane lies 30 m to the left: every candidate leaves the drivable area (DAC 0)
+    lane = synthetic.lane_from_center(1, synthetic.straight(-50.0, 150.0, 30.0))
+    scene = synthetic.make_scene("off_map", [lane], (1,), synthetic.straight(-50.0, 150.0, 0.0))
     result = planner.plan(scene)
     _check(result)
     assert result.unsafe

@@ -1,0 +1,63 @@
+"""Train the dynamic-head ablation checkpoints of Table 2 (same settings as anchdrive.yaml).
+
+    python scripts/train_ablations.py [--data CACHE] [--runs runs] [--out checkpoints/ablation]
+        [--only bev bev_objects bev_objects_map] [--epochs N] [--max-samples N]
+
+The two ends of the table are the shipped checkpoints: no dynamic head = checkpoints/static_anchors.pt,
+all four heads = checkpoints/anchdrive.pt. This script trains the three in between
+(+BEV, +objects, +map), each from configs/model/anchdrive.yaml with `anchors.dynamic_heads`
+overridden, and writes OUT/heads_<name>.pt (without optimizer state) and its CSV log.
+`hybridplan eval --ablation heads` reads them from checkpoints/ablation/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hybridplan.config import default_data_dir  # noqa: E402
+from hybridplan.data.cache import build_cache  # noqa: E402
+from hybridplan.model import train  # noqa: E402
+
+VARIANTS = {"bev": "[bev]", "bev_objects": "[bev, objects]", "bev_objects_map": "[bev, objects, map]"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", help="dataset cache folder (built under RUNS/cache when absent)")
+    p.add_argument("--runs", default=str(ROOT / "runs"))
+    p.add_argument("--out", default=str(ROOT / "checkpoints" / "ablation"))
+    p.add_argument("--only", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--max-samples", type=int)
+    args = p.parse_args(argv)
+    runs, out = Path(args.runs), Path(args.out)
+    data = Path(args.data) if args.data else runs / "cache"
+    if not (data / "summary.json").is_file():
+        build_cache(default_data_dir(), data)
+    extra = (["--epochs", str(args.epochs)] if args.epochs else []) + \
+            (["--max-samples", str(args.max_samples)] if args.max_samples else [])
+    out.mkdir(parents=True, exist_ok=True)
+    for name in args.only:
+        run = runs / f"heads_{name}"
+        rc = train.main(["--config", str(ROOT / "configs" / "model" / "anchdrive.yaml"), "--data", str(data),
+                         "--out", str(run), "--features", str(runs / "features"), "--no-progress", *extra,
+                         f"anchors.dynamic_heads={VARIANTS[name]}", f"name=heads_{name}"])
+        if rc != 0:
+            return rc
+        ck = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
+        ck.pop("optimizer", None)
+        torch.save(ck, out / f"heads_{name}.pt")
+        shutil.copyfile(run / "train_log.csv", out / f"heads_{name}_train_log.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
