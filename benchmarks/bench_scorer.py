@@ -1,8 +1,11 @@
 """Benchmark of the EPDMS scorer: 20 candidates per scene on 200 real scenes.
 
-Times, per scene (fresh per-scene context every time, so map and agent geometry and the
-reference proposals are built inside the timing):
-- the full scorer with FCL collision checks, and the same scorer with the shapely oracle;
+Times, per scene:
+- cold: the full scorer with FCL collision checks (fresh per-scene context every time, so map and
+  agent geometry and the reference proposals and their EP normaliser are built inside the timing),
+  and the same scorer with the shapely oracle;
+- warm: a second call on the same scene and candidates (context already built: what a planner pays
+  for a re-check), in eval mode and in rank mode (on `scene.observation()`, as the planner calls it);
 - the collision stage alone, FCL versus the oracle, on identical inputs (the decisions must agree).
 Also the fraction of recorded human futures with NC = DAC = 1 (on the 200 scenes, and on the
 whole test split with --human-split). The last line printed is one JSON object.
@@ -73,16 +76,27 @@ def main() -> None:
     plans = [candidates(s, rng) for s in scenes]
 
     fcl_scorer = EPDMScorer(mode="eval", cache_size=1)
+    rank_scorer = EPDMScorer(fcl_scorer.config, mode="rank", cache_size=1)
     oracle = ShapelyCollisionChecker(fcl_scorer.config.collision, fcl_scorer.config.ttc)
     oracle_scorer = EPDMScorer(fcl_scorer.config, mode="eval", collision_checker=oracle, cache_size=1)
     fcl_scorer.score(scenes[0], plans[0])  # warm caches of filter matrices
+    rank_scorer.score(scenes[0].observation(), plans[0])
     t_fcl, t_oracle, t_col_fcl, t_col_oracle = [], [], [], []
+    t_warm, t_rank, t_rank_warm = [], [], []
     agree = decisions = collisions = 0
     human_ok = []
     for scene, p in zip(scenes, plans):
         fcl_scorer._cache.clear()
         table, ms = timed(fcl_scorer.score, scene, p)
         t_fcl.append(ms)
+        again, ms = timed(fcl_scorer.score, scene, p)
+        t_warm.append(ms)
+        obs = scene.observation()
+        rank_scorer._cache.clear()
+        _, ms = timed(rank_scorer.score, obs, p)
+        t_rank.append(ms)
+        _, ms = timed(rank_scorer.score, obs, p)
+        t_rank_warm.append(ms)
         oracle_scorer._cache.clear()
         table_o, ms = timed(oracle_scorer.score, scene, p)
         t_oracle.append(ms)
@@ -94,7 +108,7 @@ def main() -> None:
         t_col_oracle.append(ms)
         same = (np.array_equal(a.first_step, b.first_step) and np.array_equal(a.kind, b.kind)
                 and np.array_equal(a.nc, b.nc) and np.array_equal(a.ttc_step, b.ttc_step)
-                and np.array_equal(table.epdms, table_o.epdms))
+                and np.array_equal(table.epdms, table_o.epdms) and np.array_equal(table.epdms, again.epdms))
         agree += same
         decisions += 1
         collisions += int((a.first_step >= 0).sum())
@@ -109,13 +123,17 @@ def main() -> None:
         split_n = len(ok)
 
     med = {k: float(np.median(v)) for k, v in (("fcl", t_fcl), ("oracle", t_oracle), ("col_fcl", t_col_fcl),
-                                                ("col_oracle", t_col_oracle))}
+                                                ("col_oracle", t_col_oracle), ("warm", t_warm), ("rank", t_rank),
+                                                ("rank_warm", t_rank_warm))}
     print(f"scenes: {len(scenes)}   candidates per scene: {CANDIDATES}   collisions found: {collisions}")
-    print(f"{'stage':38s} {'median ms':>10s} {'p90 ms':>8s}")
-    for label, key, v in (("full scorer, FCL", "fcl", t_fcl), ("full scorer, shapely oracle", "oracle", t_oracle),
+    print(f"{'stage':40s} {'median ms':>10s} {'p90 ms':>8s}")
+    for label, key, v in (("full scorer, FCL (cold)", "fcl", t_fcl),
+                          ("full scorer, FCL, warm (context built)", "warm", t_warm),
+                          ("rank mode, FCL (cold)", "rank", t_rank), ("rank mode, FCL, warm", "rank_warm", t_rank_warm),
+                          ("full scorer, shapely oracle", "oracle", t_oracle),
                           ("collision checks, FCL", "col_fcl", t_col_fcl),
                           ("collision checks, shapely oracle", "col_oracle", t_col_oracle)):
-        print(f"{label:38s} {med[key]:10.2f} {np.percentile(v, 90):8.2f}")
+        print(f"{label:40s} {med[key]:10.2f} {np.percentile(v, 90):8.2f}")
     print(f"collision-check speedup (oracle / FCL): {med['col_oracle'] / med['col_fcl']:.1f}x;"
           f" full-scorer speedup: {med['oracle'] / med['fcl']:.2f}x")
     print(f"scenes where FCL and oracle agree on every decision and score: {agree}/{decisions}")
@@ -124,6 +142,9 @@ def main() -> None:
     result = {
         "fcl_ms_per_scene": round(med["fcl"], 3),
         "shapely_ms_per_scene": round(med["oracle"], 3),
+        "warm_ms_per_scene": round(med["warm"], 3),
+        "rank_ms_per_scene": round(med["rank"], 3),
+        "rank_warm_ms_per_scene": round(med["rank_warm"], 3),
         "speedup": round(med["col_oracle"] / med["col_fcl"], 2),
         "collision_fcl_ms_per_scene": round(med["col_fcl"], 3),
         "collision_shapely_ms_per_scene": round(med["col_oracle"], 3),

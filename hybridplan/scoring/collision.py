@@ -1,11 +1,11 @@
 """Ego-versus-agent collisions over time with python-fcl: NC with NAVSIM's at-fault rules, and TTC.
 
 Each ego state and each agent state is a tall FCL box (2D test: H = 100 m, all at z = 0).
-A numpy broadphase over all (candidate, step, agent) triples keeps the pairs that the ego
-box's own axes do not separate (a conservative test: the agent box's extent projected on the
-ego's length and width axes); FCL's box-box narrowphase decides those, in time order, stopping at the first
-collision of each (candidate, agent) for NC and at the first counted hit of each candidate for
-TTC. Nothing but the decision for a pair comes from anything other than FCL; the front-bumper
+A numpy broadphase over all (candidate, step, agent) triples (bounding circles, then the
+separating-axis test on the four box axes, padded by `SAT_MARGIN_M`: a conservative test) keeps
+the pairs that may touch; FCL's box-box narrowphase decides those, in time order, stopping at the
+first collision of each (candidate, agent) for NC and at the first counted hit of each candidate
+for TTC. Nothing but the decision for a pair comes from anything other than FCL; the front-bumper
 test of the classification is an exact segment-versus-box clip in numpy.
 """
 
@@ -203,6 +203,51 @@ def overlapping_at_t0(inp: CollisionInputs, collide) -> np.ndarray:
     return out
 
 
+SAT_MARGIN_M = 1e-6
+"""Padding of the numpy separating-axis prefilter: it drops only pairs more than this far apart
+along some box axis, which every exact test (FCL, shapely) calls apart too."""
+
+
+def _groups(sorted_keys: np.ndarray):
+    """(start, stop) of each run of equal values in a sorted key array."""
+    if not len(sorted_keys):
+        return []
+    cut = np.flatnonzero(sorted_keys[1:] != sorted_keys[:-1]) + 1
+    return zip(np.r_[0, cut].tolist(), np.r_[cut, len(sorted_keys)].tolist())
+
+
+class _Boxes:
+    """Agent boxes of one check, laid out for the broadphase: positions (T, N), reach², axes."""
+
+    def __init__(self, inp: CollisionInputs, ag: AgentTracks):
+        self.ax_t = np.ascontiguousarray(ag.xy_m[..., 0].T)
+        self.ay_t = np.ascontiguousarray(ag.xy_m[..., 1].T)
+        self.valid_t = np.ascontiguousarray(ag.valid.T)
+        self.hl, self.hw = inp.ego_length_m / 2, inp.ego_width_m / 2
+        self.a_hl, self.a_hw = ag.length_m / 2, ag.width_m / 2
+        self.reach2 = (np.hypot(self.hl, self.hw) + np.hypot(self.a_hl, self.a_hw)) ** 2      # (N,)
+        self.ag = ag
+        self.ego_cos = np.cos(inp.ego_xyh[..., 2])
+        self.ego_sin = np.sin(inp.ego_xyh[..., 2])
+
+    def sat(self, ego_xyh: np.ndarray, ec: np.ndarray, es: np.ndarray, a: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """False where one of the four box axes separates ego box i from agent a[i] at step t[i] by more
+        than `SAT_MARGIN_M` (conservative: True for every pair that touches)."""
+        ag = self.ag
+        h = ag.heading_rad[a, t]
+        ac, as_ = np.cos(h), np.sin(h)
+        dx = ag.xy_m[a, t, 0] - ego_xyh[:, 0]
+        dy = ag.xy_m[a, t, 1] - ego_xyh[:, 1]
+        cphi = np.abs(ac * ec + as_ * es)               # |cos(agent heading - ego heading)|
+        sphi = np.abs(as_ * ec - ac * es)
+        ahl, ahw = self.a_hl[a], self.a_hw[a]
+        hl, hw, m = self.hl, self.hw, SAT_MARGIN_M
+        return ((np.abs(ec * dx + es * dy) <= hl + ahl * cphi + ahw * sphi + m)
+                & (np.abs(ec * dy - es * dx) <= hw + ahl * sphi + ahw * cphi + m)
+                & (np.abs(ac * dx + as_ * dy) <= ahl + hl * cphi + hw * sphi + m)
+                & (np.abs(ac * dy - as_ * dx) <= ahw + hl * sphi + hw * cphi + m))
+
+
 class FclCollisionChecker:
     """NC and TTC decisions with FCL narrowphase on broadphase-filtered pairs."""
 
@@ -226,79 +271,120 @@ class FclCollisionChecker:
         return [fcl.CollisionObject(fcl.Box(float(l), float(w), BOX_HEIGHT_M), fcl.Transform())
                 for l, w in zip(agents.length_m, agents.width_m)]
 
-    def check(self, inp: CollisionInputs, agent_objects: list | None = None) -> CollisionResult:
-        ag = inp.agents
-        k_n, t_n = inp.ego_xyh.shape[:2]
-        n = len(ag)
-        objs = agent_objects if agent_objects is not None else self.agent_objects(ag)
+    def check(self, inp: CollisionInputs, agent_objects: list | None = None, with_ttc: bool = True) -> CollisionResult:
+        """NC and TTC of K candidates; with `with_ttc` False, TTC is left at 1 (not checked).
+
+        Broadphase, all in numpy: agents out of reach of every candidate are dropped; then bounding
+        circles over all (candidate, step, agent) triples; then the separating-axis test on the
+        four box axes, padded by `SAT_MARGIN_M` so that it only drops pairs that are clearly apart.
+        FCL decides every remaining pair, in time order, until the first collision of each
+        (candidate, agent) for NC and the first counted hit of each candidate for TTC.
+        """
+        ag_all = inp.agents
+        k_n = inp.ego_xyh.shape[0]
+        n_all = len(ag_all)
+        objs_all = agent_objects if agent_objects is not None else self.agent_objects(ag_all)
         ego_obj = self._ego_object(inp.ego_length_m, inp.ego_width_m)
         request = self._request
-        tested = 0
+        tested = [0]
 
         def place(obj, x, y, h):
             obj.setTransform(fcl.Transform(np.array([np.cos(h / 2), 0.0, 0.0, np.sin(h / 2)]), np.array([x, y, 0.0])))
 
-        def collide(ego_xyh, a, t) -> bool:
-            nonlocal tested
-            tested += 1
+        def collide_with(ego_xyh, obj, x, y, h) -> bool:
+            tested[0] += 1
             place(ego_obj, *ego_xyh)
-            place(objs[a], ag.xy_m[a, t, 0], ag.xy_m[a, t, 1], ag.heading_rad[a, t])
-            return fcl.collide(ego_obj, objs[a], request, fcl.CollisionResult()) > 0
+            place(obj, x, y, h)
+            return fcl.collide(ego_obj, obj, request, fcl.CollisionResult()) > 0
 
-        first = np.full((k_n, n), -1, dtype=np.int64)
+        first_all = np.full((k_n, n_all), -1, dtype=np.int64)
         ttc = np.ones(k_n)
         ttc_step = np.full(k_n, -1, dtype=np.int64)
-        ignored = np.zeros(n, dtype=bool)
-        if n:
+        ignored = np.zeros(n_all, dtype=bool)
+        if n_all:
             if self.cfg.ignore_agents_overlapping_at_t0:
-                ignored = overlapping_at_t0(inp, collide)
-            ag, keep_rows = self._agents_in_reach(inp, ignored)
-            objs = [objs[i] for i in keep_rows]
-            ignored_all, ignored = ignored, ignored[keep_rows]
-            n = len(keep_rows)
-            first = np.full((k_n, n), -1, dtype=np.int64)
-            half_l, half_w = inp.ego_length_m / 2, inp.ego_width_m / 2
-            a_hl, a_hw = ag.length_m / 2, ag.width_m / 2
-            reach2 = (np.hypot(half_l, half_w) + np.hypot(a_hl, a_hw)) ** 2            # (N,)
-            live = ag.valid & ~ignored[:, None]                                # (N, T)
-            # broadphase 1: bounding circles, dense; 2: the ego's own axes, on the survivors
-            d2 = np.sum((inp.ego_xyh[:, :, None, :2] - ag.xy_m.transpose(1, 0, 2)[None]) ** 2, axis=-1)
-            kk, tt, aa = np.nonzero((d2 < reach2) & live.T[None])
-            keep = _maybe_overlapping(inp.ego_xyh[kk, tt], half_l, half_w, ag.xy_m[aa, tt], ag.heading_rad[aa, tt],
-                                      a_hl[aa], a_hw[aa])
-            kk, tt, aa = kk[keep], tt[keep], aa[keep]
-            order = np.lexsort((tt, aa, kk))
-            done = np.zeros((k_n, n), dtype=bool)
-            for i in order:
-                k, t, a = kk[i], tt[i], aa[i]
-                if done[k, a]:
-                    continue
-                if collide(inp.ego_xyh[k, t], a, t):
-                    done[k, a] = True
-                    first[k, a] = t
+                ignored = overlapping_at_t0(inp, lambda ego, a, t: collide_with(
+                    ego, objs_all[a], ag_all.xy_m[a, t, 0], ag_all.xy_m[a, t, 1], ag_all.heading_rad[a, t]))
+            ag, rows = self._agents_in_reach(inp, ignored)      # ignored agents are not in reach
+            if len(rows):
+                objs = [objs_all[i] for i in rows]
+                box = _Boxes(inp, ag)
 
-            proj = ttc_projections(inp, self.ttc_cfg, self.dt)
-            steps = np.arange(proj.shape[1])[:, None] + ttc_deltas(self.ttc_cfg, self.dt)[None]   # (S, D)
-            d2 = np.sum((proj[:, :, :, None, :2] - ag.xy_m[:, steps].transpose(1, 2, 0, 3)[None]) ** 2, axis=-1)
-            kk, ss, dd, aa = np.nonzero((d2 < reach2) & live[:, steps].transpose(1, 2, 0)[None])
-            st = steps[ss, dd]
-            keep = _maybe_overlapping(proj[kk, ss, dd], half_l, half_w, ag.xy_m[aa, st], ag.heading_rad[aa, st],
-                                      a_hl[aa], a_hw[aa])
-            kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
-            keep = ttc_counts(inp, proj, kk, ss, dd, aa, st, self.ttc_cfg, self.cfg.behind_angle_deg, ag)
-            kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
-            for i in np.lexsort((aa, dd, ss, kk)):
-                k = kk[i]
-                if ttc_step[k] >= 0:
-                    continue
-                if collide(proj[k, ss[i], dd[i]], aa[i], int(st[i])):
+                def collide(ego_xyh, a, t) -> bool:
+                    return collide_with(ego_xyh, objs[a], ag.xy_m[a, t, 0], ag.xy_m[a, t, 1], ag.heading_rad[a, t])
+
+                first = self._first_collisions(inp, ag, box, collide)
+                first_all[:, rows] = first
+                if with_ttc:
+                    self._first_ttc_hits(inp, ag, box, collide, ttc, ttc_step)
+        nc, kind, fault = nc_from_first_collisions(inp, first_all, self.cfg)
+        return CollisionResult(nc, first_all, kind, fault, ttc, ttc_step, ignored, tested[0])
+
+    @staticmethod
+    def _first_collisions(inp: CollisionInputs, ag: AgentTracks, box: "_Boxes", collide):
+        """(K, N) first step at which FCL finds candidate k's box overlapping agent a's, -1 if never."""
+        k_n, n = inp.ego_xyh.shape[0], len(ag)
+        first = np.full((k_n, n), -1, dtype=np.int64)
+        ex, ey = inp.ego_xyh[..., 0], inp.ego_xyh[..., 1]                 # (K, T)
+        dx = box.ax_t[None] - ex[..., None]                                  # (K, T, N)
+        dy = box.ay_t[None] - ey[..., None]
+        near = (dx * dx + dy * dy < box.reach2) & box.valid_t[None]
+        d2 = dx * dx + dy * dy
+        kk, tt, aa = np.nonzero((d2 < box.reach2) & box.valid_t[None])
+        if not len(kk):
+            return first
+        keep = box.sat(inp.ego_xyh[kk, tt], box.ego_cos[kk, tt], box.ego_sin[kk, tt], aa, tt)
+        kk, tt, aa = kk[keep], tt[keep], aa[keep]
+        order = np.lexsort((tt, aa, kk))
+        kk, tt, aa = kk[order], tt[order], aa[order]
+        for i0, i1 in _groups(kk * n + aa):
+            k, a = int(kk[i0]), int(aa[i0])
+            for i in range(i0, i1):
+                t = int(tt[i])
+                if collide(inp.ego_xyh[k, t], a, t):
+                    first[k, a] = t
+                    break
+        return first
+
+    def _first_ttc_hits(self, inp: CollisionInputs, ag: AgentTracks, box: "_Boxes", collide, ttc: np.ndarray,
+                        ttc_step: np.ndarray) -> None:
+        """TTC in place: 0 and the step of the first counted FCL hit of each candidate's moved-ahead boxes."""
+        proj = ttc_projections(inp, self.ttc_cfg, self.dt)                  # (K, S, D, 3)
+        steps = np.arange(proj.shape[1])[:, None] + ttc_deltas(self.ttc_cfg, self.dt)[None]   # (S, D)
+        moving = inp.ego_speed_mps[:, :proj.shape[1]] >= self.ttc_cfg.min_speed_mps            # (K, S)
+        dx = box.ax_t[steps][None] - proj[..., 0, None]                    # (K, S, D, N)
+        dy = box.ay_t[steps][None] - proj[..., 1, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        near = (dx < box.reach2) & box.valid_t[steps][None]
+        near &= moving[:, :, None, None]
+        kk, ss, dd, aa = np.unravel_index(np.flatnonzero(near), near.shape)
+        if not len(kk):
+            return
+        st = steps[ss, dd]
+        p = proj[kk, ss, dd]
+        dx = box.ax_t[st, aa] - p[:, 0]
+        dy = box.ay_t[st, aa] - p[:, 1]
+        keep = (dx * dx + dy * dy < box.reach2[aa]) & box.valid_t[st, aa]
+        kk, ss, dd, aa = kk[keep], ss[keep], dd[keep], aa[keep]
+        if not len(kk):
+            return
+        st = steps[ss, dd]
+        p = proj[kk, ss, dd]
+        keep = box.sat(p, np.cos(p[:, 2]), np.sin(p[:, 2]), aa, st)
+        kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
+        keep = ttc_counts(inp, proj, kk, ss, dd, aa, st, self.ttc_cfg, self.cfg.behind_angle_deg, ag)
+        kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
+        order = np.lexsort((aa, dd, ss, kk))
+        kk, ss, dd, aa, st = kk[order], ss[order], dd[order], aa[order], st[order]
+        for i0, i1 in _groups(kk):
+            k = int(kk[i0])
+            for i in range(i0, i1):
+                if collide(proj[k, ss[i], dd[i]], int(aa[i]), int(st[i])):
                     ttc[k] = 0.0
                     ttc_step[k] = ss[i]
-            first_all = np.full((k_n, len(inp.agents)), -1, dtype=np.int64)
-            first_all[:, keep_rows] = first[:, :len(keep_rows)]
-            first, ignored = first_all, ignored_all
-        nc, kind, fault = nc_from_first_collisions(inp, first, self.cfg)
-        return CollisionResult(nc, first, kind, fault, ttc, ttc_step, ignored, tested)
+                    break
 
     def _agents_in_reach(self, inp: CollisionInputs, ignored: np.ndarray) -> tuple[AgentTracks, np.ndarray]:
         """The agents that come within reach of some ego box (or its TTC projection) at some step:
@@ -308,6 +394,8 @@ class FclCollisionChecker:
         lo, hi = ego_xy.min(axis=0), ego_xy.max(axis=0)                 # (T, 2)
         ahead = float(np.max(inp.ego_speed_mps, initial=0.0)) * max(self.ttc_cfg.deltas_s, default=0.0)
         grow = np.hypot(inp.ego_length_m, inp.ego_width_m) / 2 + np.hypot(ag.length_m, ag.width_m)[:, None] / 2 + ahead
-        inside = np.all((ag.xy_m >= lo[None] - grow[..., None]) & (ag.xy_m <= hi[None] + grow[..., None]), axis=-1)
-        rows = np.flatnonzero((inside & ag.valid).any(axis=1) & ~ignored)
+        ax, ay = ag.xy_m[..., 0], ag.xy_m[..., 1]
+        inside = (ax >= lo[:, 0] - grow) & (ax <= hi[:, 0] + grow) & (ay >= lo[:, 1] - grow) & (ay <= hi[:, 1] + grow)
+        inside &= ag.valid
+        rows = np.flatnonzero(inside.any(axis=1) & ~ignored)
         return ag.subset(rows), rows

@@ -60,12 +60,25 @@ def history_poses(ego: EgoState, dt_s: float, yaw_rate_t0_radps: float = 0.0) ->
     speeds, shape the interior: speeds and positions disagree in some files, and fitting both
     invents accelerations.
     """
-    t = np.asarray(HISTORY_TIMES_S)
     heading = np.unwrap(np.asarray(ego.history_heading_rad))
     v0 = float(ego.history_speed_mps[-1])
     end_velocity = v0 * np.array([np.cos(heading[-1]), np.sin(heading[-1])])
+    values, slope = _history_spline_operator(float(dt_s))
+    xy = values @ np.asarray(ego.history_xy_m, dtype=np.float64) + slope[:, None] * end_velocity[None]
+    h = values @ heading + slope * yaw_rate_t0_radps
+    return xy, h
+
+
+@lru_cache(maxsize=8)
+def _history_spline_operator(dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(values (Q, n), end slope (Q,)): the cubic spline through n samples at HISTORY_TIMES_S, natural
+    at the start and with the given slope at t0, evaluated at the Q query times, as a linear map
+    (the spline is linear in its data; built with `CubicSpline` on unit data)."""
+    t = np.asarray(HISTORY_TIMES_S, dtype=np.float64)
     n = int(round((t[-1] - t[0]) / dt_s))
     tq = t[0] + dt_s * np.arange(n)
-    xy = CubicSpline(t, ego.history_xy_m, axis=0, bc_type=((2, np.zeros(2)), (1, end_velocity)))(tq)
-    h = CubicSpline(t, heading, bc_type=((2, 0.0), (1, yaw_rate_t0_radps)))(tq)
-    return xy, h
+    values = CubicSpline(t, np.eye(len(t)), axis=0, bc_type=((2, np.zeros(len(t))), (1, np.zeros(len(t)))))(tq)
+    slope = CubicSpline(t, np.zeros(len(t)), bc_type=((2, 0.0), (1, 1.0)))(tq)
+    values.setflags(write=False)
+    slope.setflags(write=False)
+    return values, slope

@@ -75,23 +75,35 @@ class MapGeometry:
     def lanes_by_id(self) -> dict:
         return {lane.id: lane for lane in self.lanes}
 
-    def membership(self, xy_m: np.ndarray) -> np.ndarray:
-        """(P, n_lanes) bool: point p lies inside lane j (strict interior, as shapely's contains)."""
-        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
-        out = np.zeros((len(pts), len(self.lanes)), dtype=bool)
-        if not len(pts) or not len(self.lanes):
-            return out
-        x, y = pts[:, 0], pts[:, 1]
-        lo, hi = pts.min(0), pts.max(0)
+    def lanes_near(self, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+        """Indices of the lanes whose bounding box meets the box [lo, hi] grown by `margin_m`."""
         b = self.bounds
-        near = (b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])
-        for j in np.flatnonzero(near):
+        return np.flatnonzero((b[:, 0] <= hi[0] + margin_m) & (b[:, 2] >= lo[0] - margin_m)
+                              & (b[:, 1] <= hi[1] + margin_m) & (b[:, 3] >= lo[1] - margin_m))
+
+    def membership_near(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lanes (L',), membership (P, L') bool) over the lanes whose bounding box meets the points';
+        every other lane holds none of the points (strict interior, as shapely's contains)."""
+        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        if not len(pts) or not len(self.lanes):
+            return np.zeros(0, dtype=np.int64), np.zeros((len(pts), 0), dtype=bool)
+        x, y = pts[:, 0], pts[:, 1]
+        near = self.lanes_near(pts.min(0), pts.max(0))
+        out = np.zeros((len(pts), len(near)), dtype=bool)
+        b = self.bounds
+        for c, j in enumerate(near):
             x0, y0, x1, y1 = b[j]
             sel = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
             if len(sel):
-                out[sel, j] = shapely.contains_xy(self.polygons[j], x[sel], y[sel])
-        return out
+                out[sel, c] = shapely.contains_xy(self.polygons[j], x[sel], y[sel])
+        return near, out
 
+    def membership(self, xy_m: np.ndarray) -> np.ndarray:
+        """(P, n_lanes) bool: point p lies inside lane j (strict interior, as shapely's contains)."""
+        near, sub = self.membership_near(xy_m)
+        out = np.zeros((len(sub), len(self.lanes)), dtype=bool)
+        out[:, near] = sub
+        return out
 
     def near_any_lane(self, xy_m: np.ndarray, tolerance_m: float) -> np.ndarray:
         """(P,) bool: point p lies within `tolerance_m` of some lane polygon."""
@@ -101,7 +113,7 @@ class MapGeometry:
             return out
         b = self.bounds
         geoms = shapely.points(pts)
-        for j in range(len(self.lanes)):
+        for j in self.lanes_near(pts.min(0), pts.max(0), tolerance_m):
             sel = np.flatnonzero(~out & (pts[:, 0] >= b[j, 0] - tolerance_m) & (pts[:, 0] <= b[j, 2] + tolerance_m)
                                  & (pts[:, 1] >= b[j, 1] - tolerance_m) & (pts[:, 1] <= b[j, 3] + tolerance_m))
             if len(sel):
@@ -158,9 +170,47 @@ class RouteGeometry:
         return shapely.line_locate_point(self.line, pts).reshape(np.shape(xy_m)[:-1])
 
     def distance(self, xy_m: np.ndarray) -> np.ndarray:
-        """Unsigned distance (...,) of points (..., 2) from the centerline."""
+        """Unsigned distance (...,) of points (..., 2) from the centerline.
+
+        GEOS' point-to-segment formula (`Distance::pointToSegment`) evaluated in numpy over the
+        centerline segments whose bounding box comes within `DISTANCE_REACH_M` of the points'
+        bounding box, minimum over segments; points farther than that from every such segment
+        (none in practice) are measured by shapely against the whole line. Same numbers as
+        `shapely.distance(self.line, points)`.
+        """
+        shape = np.shape(xy_m)[:-1]
         pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
-        return shapely.distance(self.line, shapely.points(pts)).reshape(np.shape(xy_m)[:-1])
+        if not len(pts):
+            return np.zeros(shape)
+        a, b = self.centerline_xy_m[:-1], self.centerline_xy_m[1:]
+        lo, hi = pts.min(0) - DISTANCE_REACH_M, pts.max(0) + DISTANCE_REACH_M
+        seg = np.flatnonzero((np.minimum(a[:, 0], b[:, 0]) <= hi[0]) & (np.maximum(a[:, 0], b[:, 0]) >= lo[0])
+                             & (np.minimum(a[:, 1], b[:, 1]) <= hi[1]) & (np.maximum(a[:, 1], b[:, 1]) >= lo[1]))
+        if not len(seg) or len(seg) * len(pts) > 2_000_000 or not np.all(np.isfinite(pts)):
+            return shapely.distance(self.line, shapely.points(pts)).reshape(shape)
+        ax, ay = a[seg, 0], a[seg, 1]
+        bx, by = b[seg, 0], b[seg, 1]
+        ux, uy = bx - ax, by - ay
+        len2 = ux * ux + uy * uy                                # > 0: repeated points are dropped above
+        px, py = pts[:, :1], pts[:, 1:]
+        dax, day = px - ax, py - ay                             # (P, S)
+        r = (dax * ux + day * uy) / len2
+        before, after = r <= 0.0, r >= 1.0
+        dbx, dby = px - bx, py - by
+        end2 = np.where(before, dax * dax + day * day, dbx * dbx + dby * dby)
+        # (A.y - p.y) ux - (A.x - p.x) uy, as GEOS writes it
+        inner = np.abs((-day) * ux - (-dax) * uy) / len2 * np.sqrt(len2)
+        dist = np.where(before | after, np.sqrt(end2), inner)
+        out = dist.min(axis=1)
+        far = out > DISTANCE_REACH_M
+        if far.any():
+            out[far] = shapely.distance(self.line, shapely.points(pts[far]))
+        return out.reshape(shape)
+
+
+DISTANCE_REACH_M = 10.0
+"""Centerline segments farther than this from the points' bounding box cannot be the nearest
+one of a point that has a nearer segment within this distance (see `RouteGeometry.distance`)."""
 
 
 @dataclass(frozen=True)
@@ -186,21 +236,26 @@ def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray
     """
     k, t = centre_xy_m.shape[:2]
     pts = np.concatenate([corners_xy_m, centre_xy_m[:, :, None, :]], axis=2).reshape(-1, 2)
-    member = geom.membership(pts).reshape(k, t, 5, -1)
+    near, sub = geom.membership_near(pts)
+    member = sub.reshape(k, t, 5, -1)
     corner_in = member[:, :, :4]
     centre_in = member[:, :, 4]
     on_road = corner_in.any(-1)
     off = ~on_road
-    if off.any() and drivable_tolerance_m > 0:
+    if drivable_tolerance_m > 0 and off.any():
         idx = np.nonzero(off)
         off[idx] = ~geom.near_any_lane(corners_xy_m[idx], drivable_tolerance_m)
     non_drivable = off.any(-1)
-    if member.shape[-1]:
-        in_hood = (corner_in.astype(np.float32) @ geom.neighbourhood) > 0  # (K, T, 4, L)
-        held = (in_hood | ~on_road[..., None]).all(axis=2)                  # (K, T, L)
+    if len(near):
+        # a lane holding the corners is a near lane or one of their predecessors / successors;
+        # a lane next to no near lane holds no on-road corner
+        hood = geom.neighbourhood[near]                                       # (L', n_lanes)
+        cols = np.flatnonzero(hood.any(axis=0))
+        in_hood = (corner_in.astype(np.float32) @ hood[:, cols]) > 0          # (K, T, 4, L'')
+        held = (in_hood | ~on_road[..., None]).all(axis=2)                    # (K, T, L'')
         multiple = on_road.any(-1) & ~held.any(-1)
-        oncoming = centre_in.any(-1) & ~(centre_in & ~route.oncoming_mask).any(-1)
-        inter = (centre_in & geom.intersection_mask).any(-1)
+        oncoming = centre_in.any(-1) & ~(centre_in & ~route.oncoming_mask[near]).any(-1)
+        inter = (centre_in & geom.intersection_mask[near]).any(-1)
     else:
         multiple = oncoming = inter = np.zeros((k, t), dtype=bool)
     return AreaFlags(non_drivable, multiple, oncoming, inter)

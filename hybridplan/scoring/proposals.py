@@ -91,32 +91,52 @@ def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: flo
 
     s = np.full(n_p, s0)
     v = np.full(n_p, max(start.speed_mps, 0.0))
-    s_hist = np.empty((n_p, N_STATES))
+    s_hist = np.empty((N_STATES, n_p))
     sqrt_ab = 2.0 * np.sqrt(idm.accel_max_mps2 * idm.decel_mps2)
+    # What does not depend on the proposals' own motion is computed for all steps at once:
+    # which agent may lead which proposal (valid, beyond s0 - 50 m, its box across the route
+    # overlapping the proposal's band) and the arclength of its rear minus the ego's half length.
+    # Agents that never may lead are dropped. Per step only "ahead of s" and the nearest remain.
+    lead = None
+    if len(tracks):
+        blocks = np.abs(a_d[None] - offsets[:, None, None]) < (half_w + a_across[None] + cfg.lead_lateral_margin_m)
+        may = blocks & a_ok[None]                                                  # (P, N, T)
+        rows = np.flatnonzero(may.any(axis=(0, 2)))
+        if len(rows):
+            may_t = np.ascontiguousarray(may[:, rows].transpose(2, 0, 1))            # (T, P, N')
+            a_s_t = np.ascontiguousarray(a_s[rows].T)                                # (T, N')
+            rear_t = np.ascontiguousarray((a_s[rows] - a_along[rows] - half_l).T)    # (T, N')
+            v_t = np.ascontiguousarray(a_v[rows].T)                                  # (T, N')
+            lead = (may_t, a_s_t, rear_t, v_t)
+    stop_gap = float(np.min(stop_s)) - half_l if len(stop_s) else None
+    p_index = np.arange(n_p)
+    inf = np.full(n_p, np.inf)
+    zeros = np.zeros(n_p)
     for t in range(N_STATES):
-        s_hist[:, t] = s
+        s_hist[t] = s
         if t + 1 == N_STATES:
             break
-        gap = np.full(n_p, np.inf)
-        v_lead = np.zeros(n_p)
-        if len(tracks):
-            ahead = a_ok[None, :, t] & (a_s[None, :, t] > s[:, None])
-            blocks = np.abs(a_d[None, :, t] - offsets[:, None]) < (half_w + a_across[None, :, t] + cfg.lead_lateral_margin_m)
-            g = np.where(ahead & blocks, a_s[None, :, t] - a_along[None, :, t] - half_l - s[:, None], np.inf)
+        gap, v_lead = inf, zeros
+        if lead is not None:
+            may_t, a_s_t, rear_t, v_t = lead
+            ahead = may_t[t] & (a_s_t[t] > s[:, None])
+            g = np.where(ahead, rear_t[t] - s[:, None], np.inf)
             j = np.argmin(g, axis=1)
-            gap = g[np.arange(n_p), j]
-            v_lead = np.where(np.isfinite(gap), a_v[j, t], 0.0)
-        if len(stop_s):
-            g_stop = np.min(stop_s)[None] - half_l - s
+            gap = g[p_index, j]
+            v_lead = np.where(np.isfinite(gap), v_t[t, j], 0.0)
+        if stop_gap is not None:
+            g_stop = stop_gap - s
             use = g_stop < gap
             gap = np.where(use, g_stop, gap)
             v_lead = np.where(use, 0.0, v_lead)
         free = 1.0 - (v / targets) ** idm.exponent
         s_star = idm.min_gap_m + np.maximum(0.0, v * idm.headway_s + v * (v - v_lead) / sqrt_ab)
-        inter = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 1e-2)) ** 2, 0.0)
-        accel = np.clip(idm.accel_max_mps2 * (free - inter), -idm.decel_mps2, idm.accel_max_mps2)
+        finite = np.isfinite(gap)
+        inter = np.where(finite, (s_star / np.maximum(gap, 1e-2)) ** 2, 0.0) if finite.any() else 0.0
+        accel = np.minimum(np.maximum(idm.accel_max_mps2 * (free - inter), -idm.decel_mps2), idm.accel_max_mps2)
         v = np.maximum(0.0, v + accel * dt_s)
         s = s + v * dt_s
+    s_hist = s_hist.T
     p, h, normal = _path_frames(route.centerline_xy_m, s_hist)
     xy = p + offsets[:, None, None] * normal
     dense = np.concatenate([xy, h[..., None]], axis=-1)

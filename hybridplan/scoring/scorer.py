@@ -218,13 +218,10 @@ class EPDMScorer:
         valid = np.all(np.isfinite(plans), axis=(1, 2)) & np.all(np.abs(np.nan_to_num(plans)) < MAX_ABS_COORD_M,
                                                                   axis=(1, 2))
         safe = np.where(valid[:, None, None], plans, ctx.proposals.poses_xyh[:1])
-        with_reference = ctx.reference_progress_m is None
-        rows = np.concatenate([safe, ctx.proposals.poses_xyh]) if with_reference else safe
-        ev = self._evaluate(ctx, rows)
-        cand = self._subset(ev, slice(0, k))
-        if with_reference:
-            ref = self._subset(ev, slice(k, None))
-            ctx.reference_progress_m = float(np.max(ref.progress_m * ref.multiplicative, initial=0.0))
+        if ctx.reference_progress_m is None:
+            cand = self._score_with_reference(ctx, safe)
+        else:
+            cand = self._evaluate(ctx, self._simulate(ctx, safe))
 
         own = cand.progress_m * cand.multiplicative
         normaliser = np.maximum(ctx.reference_progress_m, own)
@@ -262,10 +259,8 @@ class EPDMScorer:
 
     # ------------------------------------------------------------------ stages
     def _states_and_flags(self, ctx: SceneContext, plans: np.ndarray):
-        cfg = self.config
-        states = simulate_plans(plans, ctx.start, ctx.ego_length_m, cfg.sim)
-        corners = box_corners(states.xy_m, states.heading_rad, ctx.ego_length_m, ctx.ego_width_m)
-        flags = area_flags(ctx.geom, ctx.route, corners, states.xy_m, cfg.area.drivable_tolerance_m)
+        states = self._simulate(ctx, plans)
+        corners, flags = self._flags(ctx, states)
         return states, corners, flags
 
     @staticmethod
@@ -274,8 +269,57 @@ class EPDMScorer:
                                flags.multiple_lanes | flags.non_drivable,
                                flags.multiple_lanes | flags.non_drivable | flags.in_intersection, ctx.tracks)
 
-    def _evaluate(self, ctx: SceneContext, plans: np.ndarray) -> _Rows:
-        states, corners, flags = self._states_and_flags(ctx, plans)
+    def _simulate(self, ctx: SceneContext, plans: np.ndarray) -> SimulatedStates:
+        return simulate_plans(plans, ctx.start, ctx.ego_length_m, self.config.sim)
+
+    def _progress(self, ctx: SceneContext, states: SimulatedStates) -> np.ndarray:
+        s = ctx.route.project(states.xy_m[:, [0, -1]])
+        return np.maximum(0.0, s[:, 1] - s[:, 0])
+
+    def _score_with_reference(self, ctx: SceneContext, plans: np.ndarray) -> _Rows:
+        """Candidate rows, and the EP normaliser of the reference proposals stored in `ctx`.
+
+        The normaliser is max over proposals of progress × NC·DAC·DDC·TLC. All rows are simulated in
+        one call (the cost is per step, not per row); progress needs only the simulation, and the
+        multiplicative part is at most 1, so proposals are judged in decreasing progress: the
+        fastest one together with the candidates, then, only where its product falls short, those
+        whose progress alone still exceeds the best product. The maximum is the same as judging all.
+        """
+        k = len(plans)
+        states = self._simulate(ctx, np.concatenate([plans, ctx.proposals.poses_xyh]))
+        ref_states = states.subset(slice(k, None))
+        ref_progress = self._progress(ctx, ref_states)
+        order = np.argsort(-ref_progress, kind="stable")
+        top = int(order[0])
+        ev = self._evaluate(ctx, states.subset(np.r_[np.arange(k), k + top]))
+        best = float(ev.progress_m[k] * ev.multiplicative[k])
+        rest = order[1:][ref_progress[order[1:]] > best]
+        if len(rest):
+            mult = self._multiplicative(ctx, ref_states.subset(rest))
+            best = max(best, float(np.max(ref_progress[rest] * mult)))
+        ctx.reference_progress_m = max(best, 0.0)
+        return self._subset(ev, slice(0, k))
+
+    def _multiplicative(self, ctx: SceneContext, states: SimulatedStates) -> np.ndarray:
+        """NC·DAC·DDC·TLC of simulated rows (what the EP normaliser needs; no TTC, LK, HC)."""
+        corners, flags = self._flags(ctx, states)
+        dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
+        ddc = self._ddc(states.xy_m, flags)
+        tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
+        inp = self._collision_inputs(ctx, states, flags)
+        if isinstance(self.checker, FclCollisionChecker):
+            nc = self.checker.check(inp, ctx.agent_objects, with_ttc=False).nc
+        else:
+            nc = self.checker.check(inp).nc
+        return nc * dac * ddc * tlc
+
+    def _flags(self, ctx: SceneContext, states: SimulatedStates):
+        corners = box_corners(states.xy_m, states.heading_rad, ctx.ego_length_m, ctx.ego_width_m)
+        flags = area_flags(ctx.geom, ctx.route, corners, states.xy_m, self.config.area.drivable_tolerance_m)
+        return corners, flags
+
+    def _evaluate(self, ctx: SceneContext, states: SimulatedStates) -> _Rows:
+        corners, flags = self._flags(ctx, states)
         dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
         ddc = self._ddc(states.xy_m, flags)
         tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
@@ -284,8 +328,7 @@ class EPDMScorer:
             col = self.checker.check(inp, ctx.agent_objects)
         else:
             col = self.checker.check(inp)
-        s = ctx.route.project(states.xy_m[:, [0, -1]])
-        progress = np.maximum(0.0, s[:, 1] - s[:, 0])
+        progress = self._progress(ctx, states)
         lk = self._lane_keeping(ctx.route.distance(states.xy_m), flags.in_intersection)
         hc = self._history_comfort(ctx, states)
         return _Rows(states, flags, col, col.nc, dac, ddc, tlc, col.ttc, lk, hc, progress)
@@ -317,11 +360,12 @@ class EPDMScorer:
         """0 once the centre stays off the route centerline for `max_steps` consecutive counted steps."""
         cfg = self.config.lk
         over = distance_m > cfg.max_offset_m
-        count = np.zeros(len(distance_m), dtype=np.int64)
-        fail = np.zeros(len(distance_m), dtype=bool)
-        for t in range(distance_m.shape[1]):
-            count = np.where(in_intersection[:, t], count, np.where(over[:, t], count + 1, 0))
-            fail |= count >= cfg.max_steps
+        counted = ~in_intersection
+        grown = np.cumsum(over & counted, axis=1)                       # steps counted so far
+        # the counter is the number of counted steps since the last reset (a counted step within the
+        # offset); `grown` never decreases, so its value at the last reset is its running maximum there
+        at_reset = np.maximum.accumulate(np.where(counted & ~over, grown, 0), axis=1)
+        fail = np.any(grown - at_reset >= cfg.max_steps, axis=1)
         return (~fail).astype(np.float64)
 
     def _history_comfort(self, ctx: SceneContext, states: SimulatedStates) -> np.ndarray:

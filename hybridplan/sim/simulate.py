@@ -13,7 +13,7 @@ import numpy as np
 
 from hybridplan.config import StrictModel
 from hybridplan.scene import DT_S, HISTORY_TIMES_S, EgoState, wrap_angle
-from hybridplan.sim.bicycle import VehicleParams, propagate
+from hybridplan.sim.bicycle import VehicleParams
 from hybridplan.sim.tracker import BatchLQR, LQRParams
 
 from pydantic import Field
@@ -156,14 +156,10 @@ def simulate_plans(plans_xyh: np.ndarray, start: InitialState, length_m: float,
         steer0 = float(np.arctan(params.wheelbase_m * start.yaw_rate_radps / start.speed_mps))
     steer0 = float(np.clip(steer0, -params.max_steering_rad, params.max_steering_rad))
     c0, s0 = np.cos(start.heading_rad), np.sin(start.heading_rad)
-    state = (np.full(k, start.xy_m[0] - lr * c0), np.full(k, start.xy_m[1] - lr * s0), np.full(k, start.heading_rad),
-             np.full(k, start.speed_mps), np.full(k, start.accel_mps2), np.full(k, steer0))
-    out = np.empty((N_STATES, 6, k))
-    for t in range(N_STATES):
-        out[t] = state
-        if t + 1 < N_STATES:
-            accel, rate = lqr.controls(t, state[0], state[1], state[2], state[3], state[5])
-            state = propagate(*state, accel, rate, params, dt)
+    state0 = np.empty((6, k))
+    state0[:] = np.array([start.xy_m[0] - lr * c0, start.xy_m[1] - lr * s0, start.heading_rad, start.speed_mps,
+                          start.accel_mps2, steer0])[:, None]
+    out = lqr.rollout(state0, params, N_STATES)       # (T, 6, K): BatchLQR.controls + bicycle.propagate
     out = out.transpose(1, 2, 0)
     heading = out[2]
     centre = np.stack([out[0] + lr * np.cos(heading), out[1] + lr * np.sin(heading)], axis=-1)

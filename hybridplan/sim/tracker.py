@@ -133,6 +133,128 @@ class BatchLQR:
         self._kt1 = np.ascontiguousarray((kappa @ (w1 + j * w0)).T)
         self._kt2 = np.ascontiguousarray((kappa @ (j * w1)).T)
 
+    def _stacked_coefficients(self):
+        """Per-step (T, 3, K) coefficients so that one broadcast product evaluates three horizon sums:
+        S = alpha * SX + beta * SY = (s1, s2, skap) and T = aa * TX + ab * TY + bb * TZ = (t1, t2, tk),
+        element for element the same operations as `controls`."""
+        c = self._c
+        t_n, k = self._k0.shape
+
+        def stack(a, b, per_step):
+            out = np.empty((t_n, 3, k))
+            out[:, 0] = a
+            out[:, 1] = b
+            out[:, 2] = per_step
+            return out
+
+        h = float(self.p.horizon_steps)
+        return (stack(h, c["j1"], self._k0), stack(c["j1"], c["j2"], self._k1),
+                stack(c["p00"], c["q0"], self._kt0), stack(c["p_sym"], c["q1"], self._kt1),
+                stack(c["p11"], c["q2"], self._kt2))
+
+    def rollout(self, state0: np.ndarray, vehicle, n_states: int) -> np.ndarray:
+        """Closed loop of `controls` and the kinematic bicycle (`hybridplan.sim.bicycle.propagate`)
+        for K vehicles: rear-axle states (6, K) = x, y, heading, speed, accel, steering at step 0
+        → (n_states, 6, K).
+
+        The same arithmetic as calling `controls` then `propagate` per step, element for element
+        (so the same numbers), written with preallocated buffers and three-row stacked products
+        to cut the number of numpy calls per step (they, not the K-long arithmetic, cost the time).
+        """
+        p, dt, wb = self.p, self.dt, self.wheelbase
+        h = p.horizon_steps
+        k = state0.shape[1]
+        out = np.empty((n_states, 6, k))
+        out[0] = state0
+        sx, sy, tx, ty, tz = self._stacked_coefficients()
+        ref_xy = np.stack([self._ref_x, self._ref_y], axis=1)              # (T, 2, K)
+        sin_cos = np.stack([self._sin_h, self._cos_h], axis=1)             # (T, 2, K)
+        b_lon = h * dt
+        g_lon = b_lon * p.q_longitudinal / (b_lon * b_lon * p.q_longitudinal + p.r_longitudinal)
+        dt_wb = dt / wb
+        q1, q2, q3 = p.q_lateral
+        b_steer = h * dt
+        steer_term = q3 * b_steer
+        den_const = q3 * b_steer * b_steer + p.r_lateral
+        slow_ref = (self._ref_speed <= p.stopping_speed_mps).any(axis=1)
+        a_gain = dt / (dt + vehicle.accel_time_constant_s)
+        s_gain = dt * dt / (dt + vehicle.steering_time_constant_s)
+        max_steer = vehicle.max_steering_rad
+        pi, two_pi = np.pi, 2 * np.pi
+        cs = np.empty((2, k))
+        for t in range(n_states - 1):
+            st = out[t]
+            x, y, heading, speed, acc, steering = st
+            # controls (BatchLQR.controls)
+            v_ref = self._ref_speed[t]
+            accel = g_lon * (v_ref - speed)
+            dxy = st[:2] - ref_xy[t]
+            dxy *= sin_cos[t]                               # (sin h · dx, cos h · dy)
+            lat0 = dxy[1] - dxy[0]
+            head0 = heading - self._ref_h[t]
+            head0 += pi
+            head0 %= two_pi
+            head0 -= pi
+            al = dt * speed
+            be = (dt * dt) * accel
+            aa, ab, bb = al * al, al * be, be * be
+            s_all = al * sx[t]
+            s_all += be * sy[t]
+            t_all = aa * tx[t]
+            t_all += ab * ty[t]
+            t_all += bb * tz[t]
+            s1, s2, skap = s_all
+            t1, t2, tk = t_all
+            steer_wb = steering / wb
+            c_lat = head0 * s1
+            c_lat += lat0
+            c_lat += steer_wb * t1
+            c_lat -= tk
+            c_head = steer_wb * s1
+            c_head += head0
+            c_head -= skap
+            c_head += pi
+            c_head %= two_pi
+            c_head -= pi
+            b_lat = dt_wb * t2
+            b_head = dt_wb * s2
+            q1b = b_lat if q1 == 1.0 else q1 * b_lat        # x * 1.0 == x
+            q2h = q2 * b_head
+            num = q1b * c_lat
+            num += q2h * c_head
+            if steer_term != 0.0:                           # + 0 * steering changes nothing
+                num += steer_term * steering
+            den = q1b * b_lat
+            den += q2h * b_head
+            den += den_const
+            rate = np.negative(num, out=num)
+            rate /= den
+            if slow_ref[t]:
+                stop = (v_ref <= p.stopping_speed_mps) & (speed <= p.stopping_speed_mps)
+                if stop.any():
+                    accel = np.where(stop, -p.stopping_gain * (speed - v_ref), accel)
+                    rate = np.where(stop, 0.0, rate)
+            # kinematic bicycle (bicycle.propagate); step = speed * dt == al
+            nxt = out[t + 1]
+            np.subtract(accel, acc, out=nxt[4])
+            nxt[4] *= a_gain
+            nxt[4] += acc
+            np.cos(heading, out=cs[0])
+            np.sin(heading, out=cs[1])
+            cs *= al
+            np.add(st[:2], cs, out=nxt[:2])
+            np.tan(steering, out=nxt[2])
+            nxt[2] *= al
+            nxt[2] /= wb
+            nxt[2] += heading
+            np.multiply(nxt[4], dt, out=nxt[3])
+            nxt[3] += speed
+            np.multiply(s_gain, rate, out=nxt[5])
+            nxt[5] += steering
+            np.maximum(nxt[5], -max_steer, out=nxt[5])
+            np.minimum(nxt[5], max_steer, out=nxt[5])
+        return out
+
     def controls(self, step: int, x_m, y_m, heading_rad, speed_mps, steering_rad) -> tuple[np.ndarray, np.ndarray]:
         """(acceleration command, steering-rate command), each (K,), for the states at `step`."""
         p, dt, wb, c = self.p, self.dt, self.wheelbase, self._c

@@ -96,3 +96,30 @@ def test_sim_config_rejects_unknown_keys():
     from hybridplan.config import ConfigError, load_config
     with pytest.raises(ConfigError, match="lqr.q_longitudinl"):
         load_config(SimConfig, {"lqr": {"q_longitudinl": 3}})
+
+
+def test_rollout_is_controls_then_propagate_number_for_number():
+    """`BatchLQR.rollout` fuses the per-step `controls` and `bicycle.propagate`: same floats."""
+    from hybridplan.sim.bicycle import propagate
+    rng = np.random.default_rng(3)
+    cfg = SimConfig()
+    params = cfg.vehicle_params(4.8)
+    k = 9
+    t = np.arange(1, 9) * 0.5
+    plans = np.zeros((k, 8, 3))
+    plans[:, :, 0] = rng.uniform(0.0, 1.5, (k, 1)) * 10.0 * t
+    plans[:, :, 1] = rng.uniform(-3.0, 3.0, (k, 1)) * (t / 4) ** 2
+    plans[:, :, 2] = rng.normal(0.0, 0.1, (k, 1)) * t
+    plans[0] = 0.0
+    start = InitialState(np.zeros(2), 0.0, 0.1, 0.0, 0.0)
+    xy, h = interpolate_plans(plans, start)
+    lqr = BatchLQR(xy, h, 0.1, params.wheelbase_m, cfg.lqr_params())
+    state0 = np.stack([rng.normal(0, 0.2, k), rng.normal(0, 0.2, k), rng.normal(0, 0.05, k), np.full(k, 0.1),
+                       np.zeros(k), rng.normal(0, 0.05, k)])
+    fused = lqr.rollout(state0, params, 41)
+    state = tuple(state0)
+    for step in range(41):
+        np.testing.assert_array_equal(fused[step], np.stack(state), err_msg=f"step {step}")
+        if step < 40:
+            accel, rate = lqr.controls(step, state[0], state[1], state[2], state[3], state[5])
+            state = propagate(*state, accel, rate, params, 0.1)

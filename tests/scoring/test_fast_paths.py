@@ -1,0 +1,115 @@
+"""The scorer's fast paths give the numbers of their plain definitions (docs/scoring.md, "Performance")."""
+
+import numpy as np
+import shapely
+from scipy.interpolate import CubicSpline
+
+from hybridplan.data.synthetic import all_scenes
+from hybridplan.scene import HISTORY_TIMES_S
+from hybridplan.scoring import EPDMScorer
+from hybridplan.scoring.comfort import history_poses
+from hybridplan.scoring.oracle import ShapelyCollisionChecker
+
+from scoring_helpers import constant_speed_plan
+
+
+def _plans(scene, rng, k=12):
+    if scene.truth is None:
+        base = constant_speed_plan(max(float(scene.ego.history_speed_mps[-1]), 1.0))
+    else:
+        base = scene.truth.ego_future_xyh
+    out = np.repeat(base[None], k, axis=0).copy()
+    out[:, :, :2] *= rng.uniform(0.3, 1.6, k)[:, None, None]
+    out[:, :, 1] += rng.uniform(-4.0, 4.0, k)[:, None] * np.linspace(0.2, 1.0, 8)
+    return out
+
+
+def _scenes(real_scenes, n=40):
+    rng = np.random.default_rng(3)
+    picks = rng.choice(len(real_scenes), size=min(n, len(real_scenes)), replace=False)
+    return list(all_scenes()) + [real_scenes[i] for i in picks]
+
+
+def test_lazy_ep_normaliser_equals_judging_every_proposal(real_scenes):
+    """The normaliser judges proposals in decreasing progress and stops early; it must equal
+    max(progress × NC·DAC·DDC·TLC) over all of them."""
+    rng = np.random.default_rng(0)
+    for mode in ("eval", "rank"):
+        scorer = EPDMScorer(mode=mode)
+        for scene in _scenes(real_scenes):
+            scene = scene if mode == "eval" else scene.observation()
+            scorer.score(scene, _plans(scene, rng))
+            ctx = scorer.context(scene)
+            full = scorer._evaluate(ctx, scorer._simulate(ctx, ctx.proposals.poses_xyh))
+            expected = float(np.max(full.progress_m * full.multiplicative, initial=0.0))
+            assert ctx.reference_progress_m == expected, scene.scene_id
+
+
+def test_cold_and_warm_calls_score_alike(real_scenes):
+    rng = np.random.default_rng(1)
+    scorer = EPDMScorer(mode="eval")
+    for scene in _scenes(real_scenes, 20):
+        plans = _plans(scene, rng)
+        cold = scorer.score(scene, plans)
+        warm = scorer.score(scene, plans)
+        for m in ("nc", "dac", "ddc", "tlc", "ttc", "lk", "hc", "epdms"):
+            np.testing.assert_array_equal(cold.metric(m), warm.metric(m), err_msg=f"{scene.scene_id} {m}")
+
+
+def test_nc_without_ttc_equals_nc_with_ttc(real_scenes):
+    rng = np.random.default_rng(2)
+    scorer = EPDMScorer(mode="eval")
+    oracle = ShapelyCollisionChecker(scorer.config.collision, scorer.config.ttc)
+    for scene in _scenes(real_scenes, 30):
+        inp = scorer.collision_inputs(scene, _plans(scene, rng))
+        objs = scorer.context(scene).agent_objects
+        a = scorer.checker.check(inp, objs)
+        b = scorer.checker.check(inp, objs, with_ttc=False)
+        np.testing.assert_array_equal(a.first_step, b.first_step)
+        np.testing.assert_array_equal(a.nc, b.nc)
+        assert np.all(b.ttc == 1.0) and np.all(b.ttc_step == -1)
+        np.testing.assert_array_equal(a.ttc_step, oracle.check(inp).ttc_step)
+
+
+def test_route_distance_equals_shapely(real_scenes):
+    rng = np.random.default_rng(4)
+    scorer = EPDMScorer(mode="rank")
+    for scene in _scenes(real_scenes, 30):
+        obs = scene.observation()
+        table = scorer.score(obs, _plans(obs, rng))
+        route = scorer.context(obs).route
+        line = route.centerline_xy_m
+        pts = np.concatenate([table.states.xy_m.reshape(-1, 2), line, 0.5 * (line[1:] + line[:-1]),
+                              rng.normal(0.0, 40.0, (300, 2)), [[1e3, -2e3]]])
+        np.testing.assert_array_equal(route.distance(pts), shapely.distance(route.line, shapely.points(pts)))
+
+
+def test_lane_keeping_equals_the_counter_loop():
+    rng = np.random.default_rng(5)
+    scorer = EPDMScorer(mode="eval")
+    cfg = scorer.config.lk
+    dist = rng.uniform(0.0, 0.6, (400, 41)) + rng.uniform(0.0, 0.5, (400, 1))
+    inter = rng.random((400, 41)) < rng.uniform(0.0, 0.5, (400, 1))
+    count = np.zeros(400, dtype=np.int64)
+    fail = np.zeros(400, dtype=bool)
+    for t in range(41):
+        count = np.where(inter[:, t], count, np.where(dist[:, t] > cfg.max_offset_m, count + 1, 0))
+        fail |= count >= cfg.max_steps
+    got = scorer._lane_keeping(dist, inter)
+    np.testing.assert_array_equal(got, (~fail).astype(np.float64))
+    assert 0 < got.sum() < 400
+
+
+def test_history_operator_equals_cubic_spline():
+    scene = all_scenes()[0]
+    ego = scene.ego
+    xy, h = history_poses(ego, 0.1, 0.07)
+    t = np.asarray(HISTORY_TIMES_S)
+    heading = np.unwrap(np.asarray(ego.history_heading_rad))
+    v0 = float(ego.history_speed_mps[-1])
+    tq = t[0] + 0.1 * np.arange(15)
+    end = v0 * np.array([np.cos(heading[-1]), np.sin(heading[-1])])
+    ref_xy = CubicSpline(t, ego.history_xy_m, axis=0, bc_type=((2, np.zeros(2)), (1, end)))(tq)
+    ref_h = CubicSpline(t, heading, bc_type=((2, 0.0), (1, 0.07)))(tq)
+    np.testing.assert_allclose(xy, ref_xy, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(h, ref_h, rtol=0, atol=1e-12)
