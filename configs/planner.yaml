@@ -5,6 +5,8 @@ model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   denoising_steps: null     # null = the checkpoint's default (2)
   device: cpu
   seed: 0
+proposals:
+  include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
 scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)
   enabled: true
   config: configs/scoring.yaml
@@ -14,11 +16,12 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   LK: 2.0
   HC: 2.0
   EC: 2.0
-  confidence: 0.3
+  confidence: 0.1
   gates: [NC, DAC, DDC, TLC]
 smoother:                   # OSQP comfort smoother on the winner
   enabled: true
   config: configs/solver.yaml
-  recheck: true             # score the smoothed plan again; keep the raw winner if it got worse
+  recheck: true             # score the smoothed plan again; keep the raw winner if it got worse:
+  recheck_tolerance: 0.02   #   a gate lost, or the ranking score down by more than this
 fallback:
   pdm_closed: true

@@ -13,7 +13,7 @@ from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, markdown_
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", default=str(default_data_dir() / "DEU_Muc-2_1_T-1.xml"),
+    p.add_argument("--data", default=str(default_data_dir() / "DEU_Muc-7_1_T-1.xml"),
                    help="a cache folder, a CommonRoad folder or one file")
     p.add_argument("--samples", type=int, default=12)
     p.add_argument("--planners", default="constant_velocity,pdm_closed,hybrid")

@@ -21,10 +21,12 @@ def main() -> None:
     p.add_argument("--key", default="ranking.EP")
     p.add_argument("--value", default="0.0")
     p.add_argument("--scenes", type=int, default=6)
-    p.add_argument("--scenario", default=str(default_data_dir() / "DEU_Muc-1_1_T-1.xml"))
+    p.add_argument("--scenario", default=str(default_data_dir() / "DEU_Muc-7_1_T-1.xml"))
     args = p.parse_args()
 
     scenes = load_commonroad(args.scenario)
+    if not scenes:
+        raise SystemExit(f"{args.scenario}: no samples ({scenes.report})")
     scenes = [scenes[i] for i in np.linspace(0, len(scenes) - 1, args.scenes).astype(int)]
     base = HybridPlanner.from_config(CONFIG_DIR / "planner.yaml")
     tuned = HybridPlanner.from_config(CONFIG_DIR / "planner.yaml", overrides=[f"{args.key}={args.value}"])

@@ -38,6 +38,11 @@ class ModelStage(StrictModel):
     seed: int = 0
 
 
+class ProposalStage(StrictModel):
+    include_pdm: bool = True
+    """Rank the PDM-Closed proposals (route-following IDM × lateral offsets) beside the model's candidates."""
+
+
 class ScorerStage(StrictModel):
     enabled: bool = True
     config: str = "configs/scoring.yaml"
@@ -49,7 +54,7 @@ class RankingWeights(StrictModel):
     LK: float = Field(2.0, ge=0)
     HC: float = Field(2.0, ge=0)
     EC: float = Field(2.0, ge=0)
-    confidence: float = Field(0.3, ge=0)
+    confidence: float = Field(0.1, ge=0)
     gates: list[str] = Field(default_factory=lambda: list(GATES))
 
 
@@ -57,7 +62,9 @@ class SmootherStage(StrictModel):
     enabled: bool = True
     config: str = "configs/solver.yaml"
     recheck: bool = True
-    """Score the smoothed plan again; keep the raw winner when smoothing lowers NC·DAC or the ranking score."""
+    """Score the smoothed plan again; keep the raw winner when smoothing fails a gate the raw winner passed
+    or lowers the ranking score by more than `recheck_tolerance`."""
+    recheck_tolerance: float = Field(0.02, ge=0)
 
 
 class FallbackStage(StrictModel):
@@ -67,6 +74,7 @@ class FallbackStage(StrictModel):
 
 class PlannerConfig(StrictModel):
     model: ModelStage = Field(default_factory=ModelStage)
+    proposals: ProposalStage = Field(default_factory=ProposalStage)
     scorer: ScorerStage = Field(default_factory=ScorerStage)
     ranking: RankingWeights = Field(default_factory=RankingWeights)
     smoother: SmootherStage = Field(default_factory=SmootherStage)
@@ -174,6 +182,10 @@ class HybridPlanner:
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
+            if self.config.proposals.include_pdm:
+                pdm, pdm_source = self._fallback_proposals(scene, fallbacks)
+                cands, anchors = np.concatenate([cands, pdm]), np.concatenate([anchors, pdm])
+                labels, conf = labels + (pdm_source,) * len(pdm), np.concatenate([conf, np.zeros(len(pdm))])
         else:
             if props is not None:
                 fallbacks.append("model_output_not_finite")
@@ -184,11 +196,12 @@ class HybridPlanner:
         t = time.perf_counter()
         sub, ranking = self._rank(scene, cands, conf, fallbacks)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
-        best = int(np.argmax(ranking))
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(cands))
         unsafe = bool(sub) and not np.any(gate > 0)
         if unsafe:
+            ranking = self.least_bad_score(sub, conf)
             fallbacks.append("all_candidates_unsafe: least bad candidate taken")
+        best = int(np.argmax(ranking))
         raw = np.asarray(cands[best], dtype=np.float64)
 
         t = time.perf_counter()
@@ -225,6 +238,16 @@ class HybridPlanner:
         weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / total
         return gate * weighted + w.confidence * conf
 
+    def least_bad_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
+        """When every candidate fails a gate: most gates passed first, the map gates (DAC, DDC, TLC,
+        certain) counting twice the forecast-based NC, then the weighted score."""
+        w = self.config.ranking
+        passed = np.zeros(len(conf))
+        for g in w.gates:
+            passed = passed + (1.0 if g == "NC" else 2.0) * sub[g]
+        weighted = self.ranking_score({**sub, **{g: np.ones(len(conf)) for g in w.gates}}, conf)
+        return passed + weighted / (1.0 + w.confidence + 1e-9)
+
     def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
                 fallbacks: list[str]) -> tuple[np.ndarray, bool]:
         if self.smoother is None:
@@ -246,10 +269,9 @@ class HybridPlanner:
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False
-            safe_raw = sub["NC"][best] * sub["DAC"][best]
-            safe_new = check["NC"][0] * check["DAC"][0]
+            worse_gate = any(check[g][0] < sub[g][best] for g in self.config.ranking.gates)
             new_rank = self.ranking_score(check, np.array([raw_conf]))[0]
-            if safe_new < safe_raw or new_rank < raw_rank - 1e-9:
+            if worse_gate or new_rank < raw_rank - self.config.smoother.recheck_tolerance:
                 fallbacks.append("smoothing_rejected: the re-check scored it worse; raw winner kept")
                 return raw, False
         return out, True

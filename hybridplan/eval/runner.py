@@ -191,7 +191,8 @@ def markdown_table(results: dict, title: str = "Method", labels: dict[str, str] 
     lines = [head, "|" + "---|" * (len(METRICS) + 3)]
     for name, res in results["planners"].items():
         m = res["metrics"]
-        cells = " | ".join(f"{m[k]:.1f}" if k != "EPDMS" else f"**{m[k]:.1f}**" for k in METRICS)
+        cells = " | ".join("-" if k not in m else f"{m[k]:.1f}" if k != "EPDMS" else f"**{m[k]:.1f}**"
+                           for k in METRICS)
         lines.append(f"| {labels.get(name, name)} | {cells} | {res['samples']} | {res['latency_ms']} |")
     return "\n".join(lines)
 

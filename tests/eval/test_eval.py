@@ -12,7 +12,7 @@ import pytest
 
 from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, open_data
 
-FILES = ["DEU_Muc-2_1_T-1.xml", "USA_US101-10_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
+FILES = ["DEU_Muc-7_1_T-1.xml", "USA_US101-10_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
 PLANNERS = "human,constant_velocity,pdm_closed,hybrid"
 
 

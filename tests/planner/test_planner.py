@@ -32,8 +32,8 @@ def test_plans_every_synthetic_scene(planner, name):
     result = planner.plan(scene)
     _check(result)
     assert result.proposal_source == "model"
-    assert len(result.candidates_xyh) == 20
-    assert {"static", "bev", "objects", "map", "command"} <= set(result.anchor_source)
+    assert result.anchor_source.count("static") == 16 and result.anchor_source.count("pdm_closed") == 15
+    assert {"bev", "objects", "map", "command"} <= set(result.anchor_source)
 
 
 def test_plans_real_scenes_without_truth(planner, real_scenes):
