@@ -40,7 +40,11 @@ reference:                          # PDM-Closed-like proposals (EP normaliser, 
 route:
   command_route_min_length_m: 150.0
   fallback_length_m: 150.0
-forecast: {kind: constant_velocity}
+forecast:                           # rank mode only (eval uses recorded futures)
+  kind: lane_following              # lane_following | constant_velocity
+  min_speed_mps: 0.5                # slower agents keep constant velocity
+  max_heading_diff_rad: 0.6         # lane direction vs agent heading to follow the lane
+  offset_decay_time_s: null         # lateral offset to the centerline: null keeps it
 sim:
   dt_s: 0.1
   lqr:

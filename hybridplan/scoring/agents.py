@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, AgentFutures, Agents, AgentType
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, AgentFutures, Agents, AgentType, MapData
+
+if TYPE_CHECKING:
+    from hybridplan.lanegraph import LaneIndex
 
 VEHICLE_LIKE = frozenset({AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.BICYCLE, AgentType.PEDESTRIAN,
                           AgentType.MOTORCYCLE})
@@ -57,15 +60,21 @@ def tracks_from_futures(agents: Agents, futures: AgentFutures) -> AgentTracks:
 
 
 class Forecaster(Protocol):
-    """Predicts agent states from what is known at t0 only (boxes, headings, velocities)."""
+    """Predicts agent states from what is known at t0 only (boxes, headings, velocities, the map).
 
-    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S) -> AgentTracks: ...
+    `map_data` / `lane_index` (a `LaneIndex` of `map_data.lanes`, passed to save rebuilding it)
+    are optional; a forecaster that needs the map falls back to constant velocity without it.
+    """
+
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
+                 map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks: ...
 
 
 class ConstantVelocityForecaster:
-    """Each agent keeps its t0 velocity vector; the box keeps its t0 heading."""
+    """Each agent keeps its t0 velocity vector; the box keeps its t0 heading. The map is not used."""
 
-    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S) -> AgentTracks:
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
+                 map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks:
         n = len(agents)
         t = np.arange(n_steps) * dt_s
         vel = np.asarray(agents.velocity_mps, dtype=np.float64).reshape(n, 2)
@@ -75,7 +84,13 @@ class ConstantVelocityForecaster:
         return _sanitised(agents, xy, heading, speed, np.ones((n, n_steps), dtype=bool))
 
 
-def make_forecaster(kind: str) -> Forecaster:
+def make_forecaster(config) -> Forecaster:
+    """The forecaster of a `ForecastConfig` (or of a kind name, with default thresholds)."""
+    kind = config if isinstance(config, str) else config.kind
     if kind == "constant_velocity":
         return ConstantVelocityForecaster()
+    if kind == "lane_following":
+        from hybridplan.scoring.forecast import LaneFollowingForecaster
+
+        return LaneFollowingForecaster() if isinstance(config, str) else LaneFollowingForecaster.from_config(config)
     raise ValueError(f"forecast.kind: unknown forecaster {kind!r}")

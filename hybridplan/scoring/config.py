@@ -131,7 +131,16 @@ class RouteConfig(StrictModel):
 
 
 class ForecastConfig(StrictModel):
-    kind: Literal["constant_velocity"] = "constant_velocity"
+    """Rank-mode agent forecasts (eval mode uses the recorded futures; its reference proposals keep
+    constant-velocity leaders)."""
+
+    kind: Literal["lane_following", "constant_velocity"] = "lane_following"
+    min_speed_mps: float = Field(0.5, ge=0)
+    """lane_following: agents at or below this speed keep the constant-velocity forecast."""
+    max_heading_diff_rad: float = Field(0.6, gt=0, le=3.141592653589793)
+    """lane_following: a lane is followed only if its direction is this close to the agent heading."""
+    offset_decay_time_s: float | None = Field(None, gt=0)
+    """lane_following: time constant of the lateral offset's decay to the centerline; null keeps it."""
 
 
 class ScoringConfig(StrictModel):

@@ -1,6 +1,6 @@
 """`PDMClosedPlanner`: the rule-based baseline and fallback planner (PDM-Closed-like).
 
-It reads only `scene.observation()`: the route from the command, constant-velocity forecasts,
+It reads only `scene.observation()`: the route from the command, lane-following forecasts (constant velocity off-lane),
 15 IDM proposals (3 lateral offsets × 5 target speeds), each tracked and scored by the
 rank-mode EPDMS scorer; the best-scoring proposal is returned.
 """

@@ -155,7 +155,7 @@ class EPDMScorer:
             raise ValueError(f"mode: expected 'eval' or 'rank', got {mode!r}")
         self.config = load_scoring_config(config) if not isinstance(config, ScoringConfig) else config
         self.mode = mode
-        self.forecaster = forecaster or make_forecaster(self.config.forecast.kind)
+        self.forecaster = forecaster or make_forecaster(self.config.forecast)
         self.checker = collision_checker or FclCollisionChecker(self.config.collision, self.config.ttc,
                                                                 self.config.sim.dt_s)
         self._cache: OrderedDict = OrderedDict()
@@ -180,7 +180,12 @@ class EPDMScorer:
     def _build_context(self, scene: Scene) -> SceneContext:
         cfg = self.config
         geom = MapGeometry(scene.map)
-        forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s)
+        # eval gets no map: the reference proposals keep constant-velocity leaders there
+        if self.mode == "rank" and geom.lanes:
+            forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s, map_data=scene.map,
+                                                lane_index=geom.lane_index)
+        else:
+            forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s)
         if self.mode == "eval":
             truth = scene.require_truth()
             route = truth.route

@@ -1,0 +1,239 @@
+"""Lane-following agent forecasts for rank mode.
+
+A moving agent (speed above `min_speed_mps`, moving forward along its heading) that stands in a
+lane whose direction is within `max_heading_diff_rad` of its heading drives along that lane's
+centerline, continued through the straightest successor at each lane end (`build_route` /
+`_pick_successor` with `Command.STRAIGHT`), at its t0 speed. It keeps its signed lateral offset
+from the centerline (decayed with time constant `offset_decay_time_s` when set) and its box takes
+the path's tangent heading after t0. Past the end of the lane graph it goes straight on along the
+last tangent. Every other agent, and every agent when no map is given, gets exactly the
+constant-velocity forecast.
+
+All agents are handled with a handful of array operations over one flat table of the map's
+centerline points (built once per `LaneIndex`): one STRtree query for the containing lanes, one
+padded projection of the agents onto their candidate centerlines, and one `searchsorted` over the
+concatenated successor chains for all agents and steps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import numpy as np
+import shapely
+
+from hybridplan.lanegraph import LaneIndex
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Agents, MapData, wrap_angle
+from hybridplan.scoring.agents import AgentTracks, ConstantVelocityForecaster, _sanitised
+
+_CHAIN_MARGIN_M = 5.0
+"""Chains reach this far past the last forecast arclength (then the path is extrapolated straight)."""
+_DUPLICATE_M = 1e-3
+"""Consecutive chain points closer than this are merged (as `lanegraph._join`)."""
+
+
+class LaneFollowingForecaster:
+    """`forecast(agents, n_steps, dt_s, map_data=None, lane_index=None) -> AgentTracks`.
+
+    `lane_index` (a `LaneIndex` of the scene's lanes, e.g. the scorer's `MapGeometry.lane_index`)
+    is used as given; otherwise one is built from `map_data`. Indices and their centerline tables
+    are kept for the last few maps (by identity). Without a map the forecast is the
+    constant-velocity one.
+    """
+
+    def __init__(self, min_speed_mps: float = 0.5, max_heading_diff_rad: float = 0.6,
+                 offset_decay_time_s: float | None = None, cache_size: int = 4):
+        self.min_speed_mps = float(min_speed_mps)
+        self.max_heading_diff_rad = float(max_heading_diff_rad)
+        self.offset_decay_time_s = offset_decay_time_s
+        self._cv = ConstantVelocityForecaster()
+        self._indices = _IdentityCache(cache_size)
+        self._tables = _IdentityCache(cache_size)
+
+    @classmethod
+    def from_config(cls, cfg) -> "LaneFollowingForecaster":
+        return cls(cfg.min_speed_mps, cfg.max_heading_diff_rad, cfg.offset_decay_time_s)
+
+    # ------------------------------------------------------------------ public
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
+                 map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks:
+        cv = self._cv.forecast(agents, n_steps, dt_s)
+        if lane_index is None and map_data is not None and len(map_data.lanes):
+            lane_index = self._indices.get(map_data, lambda m: LaneIndex(m.lanes))
+        if lane_index is None or not lane_index.lanes or len(agents) == 0 or n_steps < 2:
+            return cv
+        table = self._tables.get(lane_index, _LaneTable)
+        match = self.match_lanes(agents, lane_index, table)
+        if match is None:
+            return cv
+        rows, cols, s0, d0 = match
+        speed = np.linalg.norm(np.asarray(agents.velocity_mps, dtype=np.float64)[rows], axis=1)
+        t = np.arange(n_steps) * dt_s
+        xy, heading, usable = self._along_chains(table, cols, s0, d0, speed, t)
+        rows = rows[usable]
+        out_xy = cv.xy_m.copy()
+        out_h = cv.heading_rad.copy()
+        out_xy[rows, 1:] = xy[usable, 1:]  # step 0 stays the observed box, as in the constant-velocity forecast
+        out_h[rows, 1:] = heading[usable, 1:]
+        return _sanitised(agents, out_xy, out_h, cv.speed_mps, cv.valid)
+
+    def match_lanes(self, agents: Agents, index: LaneIndex, table: "_LaneTable | None" = None):
+        """The agents that follow a lane: (agent rows, lane columns in `index.lanes`, arclength on the
+        lane's centerline, signed offset left of it), or None when none does."""
+        table = table or self._tables.get(index, _LaneTable)
+        xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(-1, 2)
+        heading = np.asarray(agents.heading_rad, dtype=np.float64).reshape(-1)
+        vel = np.asarray(agents.velocity_mps, dtype=np.float64).reshape(-1, 2)
+        speed = np.linalg.norm(vel, axis=1)
+        forward = (vel[:, 0] * np.cos(heading) + vel[:, 1] * np.sin(heading)) > 0.0
+        ok = np.isfinite(xy).all(1) & np.isfinite(heading) & np.isfinite(speed)
+        moving = np.flatnonzero(ok & forward & (speed > self.min_speed_mps))
+        if not len(moving):
+            return None
+        p_idx, g_idx = index.tree.query(shapely.points(xy[moving]), predicate="intersects")
+        if not len(p_idx):
+            return None
+        # project each (agent, containing lane) pair onto all segments of that lane's centerline
+        n_seg = table.n_seg[g_idx]
+        k = np.arange(int(n_seg.max()))
+        seg = table.seg_start[g_idx][:, None] + np.minimum(k[None, :], n_seg[:, None] - 1)
+        a, ab, l2 = table.pts[seg], table.seg_vec[seg], table.seg_len2[seg]
+        pt = xy[moving][p_idx]
+        tt = np.clip(np.einsum("pkd,pkd->pk", pt[:, None, :] - a, ab) / np.maximum(l2, 1e-12), 0.0, 1.0)
+        closest = a + tt[..., None] * ab
+        dist = np.linalg.norm(pt[:, None, :] - closest, axis=-1)
+        j = np.argmin(np.where(k[None, :] < n_seg[:, None], dist, np.inf), axis=1)
+        r = np.arange(len(p_idx))
+        sj = seg[r, j]
+        s = table.cum[sj] - table.cum[table.pt_start[g_idx]] + tt[r, j] * np.sqrt(l2[r, j])
+        d = ab[r, j]
+        u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        off = pt - closest[r, j]
+        lateral = u[:, 0] * off[:, 1] - u[:, 1] * off[:, 0]
+        dh = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading[moving][p_idx]))
+        # per agent the best aligned lane (as LaneIndex.best_lane), within the heading tolerance
+        dh = np.where(dh <= self.max_heading_diff_rad, dh, np.inf)
+        order = np.lexsort((dh, p_idx))
+        first = order[np.concatenate([[True], np.diff(p_idx[order]) != 0])]
+        first = first[np.isfinite(dh[first])]
+        if not len(first):
+            return None
+        return moving[p_idx[first]], g_idx[first], s[first], lateral[first]
+
+    # ------------------------------------------------------------------ internals
+    def _along_chains(self, table: "_LaneTable", cols, s0, d0, speed, t):
+        """Poses (A, T, 2), headings (A, T) of agents driving along their lanes' chains, and which are usable."""
+        need: dict[int, float] = {}
+        for c, s, v in zip(cols.tolist(), s0.tolist(), speed.tolist()):
+            need[c] = max(need.get(c, 0.0), s + v * float(t[-1]) + _CHAIN_MARGIN_M)
+        chain_of = {c: i for i, c in enumerate(need)}
+        # one flat array of every chain's points; chains are separated by a 1 m gap in arclength
+        point_ids, chain_ids = [], []
+        for i, (c, length) in enumerate(need.items()):
+            for col in table.chain(c, length):
+                point_ids.append(np.arange(table.pt_start[col], table.pt_start[col] + table.n_seg[col] + 1))
+                chain_ids.append(np.full(table.n_seg[col] + 1, i))
+        ids = np.concatenate(point_ids)
+        cid = np.concatenate(chain_ids)
+        pts = table.pts[ids]
+        step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        new_chain = cid[1:] != cid[:-1]
+        keep = np.concatenate([[True], new_chain | (step > _DUPLICATE_M)])
+        if not keep.all():
+            pts, cid = pts[keep], cid[keep]
+            step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+            new_chain = cid[1:] != cid[:-1]
+        cum = np.concatenate([[0.0], np.cumsum(np.where(new_chain, 1.0, step))])
+        starts = np.flatnonzero(np.concatenate([[True], new_chain]))
+        ends = np.concatenate([starts[1:], [len(pts)]]) - 1
+        ch = np.array([chain_of[c] for c in cols.tolist()])
+        first, last_seg = starts[ch], ends[ch] - 1
+        base = cum[first]
+        total = cum[ends[ch]] - base
+        s = s0[:, None] + speed[:, None] * t[None, :]                      # (A, T) on each chain
+        i = np.searchsorted(cum, base[:, None] + np.minimum(s, total[:, None]), side="right") - 1
+        i = np.clip(i, first[:, None], np.maximum(last_seg, first)[:, None])
+        seg = pts[np.minimum(i + 1, len(pts) - 1)] - pts[i]
+        u = seg / np.maximum(np.linalg.norm(seg, axis=-1), 1e-12)[..., None]
+        along = (s - (cum[i] - base[:, None]))[..., None]                   # past the end: straight on
+        normal = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+        offset = np.broadcast_to(d0[:, None], s.shape)
+        if self.offset_decay_time_s:
+            offset = offset * np.exp(-t / self.offset_decay_time_s)[None, :]
+        xy = pts[i] + along * u + offset[..., None] * normal
+        heading = np.arctan2(u[..., 1], u[..., 0])
+        return xy, heading, last_seg >= first    # False: the chain collapsed to one point (no direction)
+
+
+class _LaneTable:
+    """Every centerline of a `LaneIndex` in one flat point array, with per-lane segment ranges, arclength,
+    end headings and the straightest successor of each lane (`lanegraph._pick_successor`, STRAIGHT)."""
+
+    def __init__(self, index: LaneIndex):
+        lanes = index.lanes
+        self.col = {lane.id: i for i, lane in enumerate(lanes)}
+        n_pts = np.array([len(lane.center_xy_m) for lane in lanes])
+        self.pts = np.vstack([lane.center_xy_m for lane in lanes]).astype(np.float64)
+        self.pt_start = np.concatenate([[0], np.cumsum(n_pts)[:-1]])
+        self.n_seg = n_pts - 1
+        self.seg_start = self.pt_start                       # segment i runs from point i to point i + 1
+        vec = np.diff(self.pts, axis=0, append=self.pts[-1:])
+        self.seg_vec = vec
+        self.seg_len2 = (vec * vec).sum(1)
+        seg_len = np.sqrt(self.seg_len2)
+        ends = self.pt_start + self.n_seg                     # last point of each lane
+        seg_len[ends] = 0.0                                    # no segment from a lane's end to the next lane
+        self.cum = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
+        self.length = self.cum[ends] - self.cum[self.pt_start]
+        last = vec[ends - 1]
+        self.end_heading = np.arctan2(last[:, 1], last[:, 0])
+        self._lanes = lanes
+        self._next: dict[int, int | None] = {}
+
+    def successor(self, c: int) -> int | None:
+        """Column of the straightest successor of lane column `c` (None at the end of the graph)."""
+        if c in self._next:
+            return self._next[c]
+        options = [self.col[sid] for sid in self._lanes[c].successors if sid in self.col]
+        best = None
+        if options:
+            h = float(self.end_heading[c])
+            best = min(options, key=lambda o: abs(_wrap(float(self.end_heading[o]) - h)))
+        self._next[c] = best
+        return best
+
+    def chain(self, c: int, min_length_m: float) -> list[int]:
+        """Lane columns from `c` through straightest successors until `min_length_m` (no lane twice)."""
+        seq = [c]
+        length = float(self.length[c])
+        while length < min_length_m:
+            nxt = self.successor(seq[-1])
+            if nxt is None or nxt in seq:
+                break
+            seq.append(nxt)
+            length += float(self.length[nxt])
+        return seq
+
+
+class _IdentityCache:
+    """The last few values built from objects, keyed by the objects' identity (kept alive here)."""
+
+    def __init__(self, size: int):
+        self._items: OrderedDict = OrderedDict()
+        self._size = max(1, size)
+
+    def get(self, obj, build):
+        hit = self._items.get(id(obj))
+        if hit is not None and hit[0] is obj:
+            self._items.move_to_end(id(obj))
+            return hit[1]
+        value = build(obj)
+        self._items[id(obj)] = (obj, value)
+        if len(self._items) > self._size:
+            self._items.popitem(last=False)
+        return value
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
