@@ -1,0 +1,101 @@
+"""AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps),
+feature extraction ms, peak memory. Last line: one JSON object.
+
+    python benchmarks/bench_model.py [--checkpoint checkpoints/anchdrive.pt] [--repeats 50]
+
+Batch 1 runs on one thread (the planner shares the CPU); batch 64 on --threads (default 1). Scenes come from
+two small CommonRoad files of the shared data. Without the checkpoint an untrained model of
+configs/model/anchdrive.yaml is timed (same architecture, same cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hybridplan.config import default_data_dir  # noqa: E402
+from hybridplan.data import load_commonroad  # noqa: E402
+from hybridplan.model import AnchDrivePolicy  # noqa: E402
+from hybridplan.model.features import collate  # noqa: E402
+
+FILES = ("DEU_Muc-14_1_T-1.xml", "DEU_Muc-15_1_T-1.xml")
+
+
+def _ms(fn, repeats: int, warmup: int = 5) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", default=str(ROOT / "checkpoints" / "anchdrive.pt"))
+    p.add_argument("--repeats", type=int, default=50)
+    p.add_argument("--threads", type=int, default=1, help="threads for the batch-64 runs (1: on a shared CPU more threads oversubscribe)")
+    args = p.parse_args(argv)
+    ck = Path(args.checkpoint)
+    if ck.is_file():
+        policy = AnchDrivePolicy.from_checkpoint(ck)
+        source = ck.name
+    else:
+        policy = AnchDrivePolicy.from_config(ROOT / "configs" / "model" / "anchdrive.yaml")
+        source = "untrained anchdrive.yaml"
+    scenes = [s.observation() for f in FILES for s in load_commonroad(default_data_dir() / f)]
+    scenes = (scenes * (64 // len(scenes) + 1))[:64]
+    params = sum(p.numel() for p in policy.net.parameters())
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    torch.set_num_threads(1)
+    it = iter(range(10 ** 9))
+    feat_ms = _ms(lambda: policy.features(scenes[next(it) % 64]), args.repeats * 4)
+    batch1 = collate([policy.features(scenes[0])])
+    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    rows = []
+    with torch.inference_mode():
+        for steps in range(1, 6):
+            net_ms = _ms(lambda: policy.net.sample(batch1, steps, gen()), args.repeats)
+            policy.denoising_steps = steps
+            total_ms = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
+            rows.append((steps, net_ms, total_ms))
+        policy.denoising_steps = 2
+        torch.set_num_threads(args.threads)
+        batch64 = collate([policy.features(s) for s in scenes])
+        net64 = _ms(lambda: policy.net.sample(batch64, 2, gen()), max(5, args.repeats // 5), warmup=2)
+        total64 = _ms(lambda: policy.propose_batch(scenes), max(5, args.repeats // 5), warmup=2)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    print(f"AnchDrive inference on CPU ({source}; {params} parameters; torch {torch.__version__})")
+    print(f"feature extraction (raster + tokens), 1 thread: {feat_ms:.2f} ms per scene")
+    print(f"{'steps':>5} | {'network ms (b1)':>15} | {'propose ms incl. features (b1)':>30}")
+    for steps, net_ms, total_ms in rows:
+        print(f"{steps:>5} | {net_ms:>15.2f} | {total_ms:>30.2f}")
+    print(f"batch 64, 2 steps, {args.threads} threads: network {net64 / 64:.2f} ms per scene, "
+          f"propose incl. features {total64 / 64:.2f} ms per scene")
+    print(f"peak RSS {peak_mb:.0f} MB (at start of timing {rss0 / 1024:.0f} MB)")
+    b1 = rows[1][2]
+    print(json.dumps({"params": params, "ms_batch1": round(b1, 3), "ms_batch1_network": round(rows[1][1], 3),
+                      "ms_per_scene_batch64": round(total64 / 64, 3),
+                      "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),
+                      "ms_batch1_by_steps": {str(s): round(t, 3) for s, _, t in rows},
+                      "peak_rss_mb": round(peak_mb, 1), "checkpoint": source}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,150 @@
+"""Schema of `configs/model/*.yaml`: features, network size, anchors, diffusion, losses, training.
+
+Every section is a `StrictModel`, so an unknown key or a bad value names the key path.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from hybridplan.config import StrictModel
+
+DYNAMIC_HEADS = ("bev", "objects", "map", "command")
+"""Names of the four dynamic anchor heads, in their fixed order."""
+
+
+class RasterConfig(StrictModel):
+    """BEV raster: `size_px` × `size_px` cells over `extent_m` × `extent_m`, shifted forward.
+
+    The raster covers x ∈ [-extent/2 + forward_shift, extent/2 + forward_shift] (ego frame,
+    x forward) and y ∈ [-extent/2, extent/2]; the default 16 m shift puts 48 m ahead and 16 m
+    behind the ego, since the 4 s plan lies almost entirely ahead.
+    """
+
+    size_px: int = Field(128, ge=16, le=512)
+    extent_m: float = Field(64.0, gt=0)
+    forward_shift_m: float = Field(16.0, ge=0)
+    speed_scale_mps: float = Field(20.0, gt=0)
+    """Agent speed channel: speed / speed_scale, clipped to [0, 1]."""
+
+
+class TokenConfig(StrictModel):
+    max_objects: int = Field(32, ge=1, le=256)
+    max_polylines: int = Field(64, ge=1, le=512)
+    points_per_polyline: int = Field(20, ge=2, le=100)
+    polyline_max_length_m: float = Field(30.0, gt=0)
+    """Polylines longer than this are cut into pieces before resampling, so 20 points stay dense."""
+    max_collision_agents: int = Field(64, ge=1, le=512)
+    """Agents kept per sample for the validation collision check (not a model input)."""
+
+
+class FeatureConfig(StrictModel):
+    raster: RasterConfig = Field(default_factory=RasterConfig)
+    tokens: TokenConfig = Field(default_factory=TokenConfig)
+
+
+class NormConfig(StrictModel):
+    """Fixed ranges that map trajectory x, y (ego frame, m) to [-1, 1] for the diffusion."""
+
+    x_range_m: tuple[float, float] = (-2.0, 82.0)
+    y_range_m: tuple[float, float] = (-32.0, 32.0)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        for name in ("x_range_m", "y_range_m"):
+            lo, hi = getattr(self, name)
+            if not hi > lo:
+                raise ValueError(f"{name}: upper bound must exceed lower bound, got {(lo, hi)}")
+        return self
+
+
+class NetworkConfig(StrictModel):
+    d_model: int = Field(64, ge=8, le=512)
+    num_heads: int = Field(4, ge=1, le=16)
+    bev_channels: tuple[int, int, int] = (16, 32, 64)
+    """CNN widths at strides 2, 4 and 8; the BEV feature map is (d_model, size/8, size/8)."""
+    decoder_layers: int = Field(2, ge=1, le=6)
+    ffn_mult: int = Field(2, ge=1, le=8)
+    dropout: float = Field(0.0, ge=0, lt=1)
+
+    @model_validator(mode="after")
+    def _heads_divide(self):
+        if self.d_model % self.num_heads:
+            raise ValueError(f"d_model {self.d_model} must be divisible by num_heads {self.num_heads}")
+        return self
+
+
+class AnchorConfig(StrictModel):
+    num_static: int = Field(16, ge=1, le=256)
+    """k-means clusters of the training split's human futures."""
+    dynamic_heads: list[Literal["bev", "objects", "map", "command"]] = Field(
+        default_factory=lambda: list(DYNAMIC_HEADS))
+    """Dynamic heads switched on; [] gives the static-anchors-only (DiffusionDrive-like) baseline."""
+    kmeans_seed: int = 0
+
+    @model_validator(mode="after")
+    def _unique(self):
+        if len(set(self.dynamic_heads)) != len(self.dynamic_heads):
+            raise ValueError(f"dynamic_heads: duplicates in {self.dynamic_heads}")
+        self.__dict__["dynamic_heads"] = [h for h in DYNAMIC_HEADS if h in self.dynamic_heads]
+        return self
+
+
+class DiffusionConfig(StrictModel):
+    train_timesteps: int = Field(1000, ge=10)
+    beta_start: float = Field(1e-4, gt=0)
+    beta_end: float = Field(0.02, gt=0)
+    train_max_t: int = Field(50, ge=1)
+    """Training noises the anchors at t uniform in [0, train_max_t)."""
+    inference_t: int = Field(8, ge=1)
+    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to 0."""
+    denoising_steps: int = Field(2, ge=1, le=5)
+
+    @model_validator(mode="after")
+    def _within(self):
+        if self.train_max_t > self.train_timesteps or self.inference_t >= self.train_timesteps:
+            raise ValueError("train_max_t and inference_t must lie within train_timesteps")
+        if self.denoising_steps > self.inference_t:
+            raise ValueError(f"denoising_steps {self.denoising_steps} exceeds inference_t {self.inference_t}")
+        return self
+
+
+class LossConfig(StrictModel):
+    score: Literal["ce", "focal"] = "ce"
+    """Mode score loss: softmax cross-entropy over the modes or sigmoid focal (γ 2, α 0.25)."""
+    score_weight: float = Field(1.0, ge=0)
+    traj_weight: float = Field(1.0, ge=0)
+    heading_weight: float = Field(1.0, ge=0)
+    dynamic_wta_weight: float = Field(1.0, ge=0)
+    dynamic_all_weight: float = Field(0.1, ge=0)
+    """Small L1 term on every dynamic head, so no head is left untrained by winner-takes-all."""
+
+
+class TrainConfig(StrictModel):
+    epochs: int = Field(10, ge=1)
+    batch_size: int = Field(64, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    weight_decay: float = Field(1e-4, ge=0)
+    warmup_steps: int = Field(100, ge=0)
+    grad_clip: float = Field(5.0, gt=0)
+    seed: int = 0
+    max_samples: int | None = Field(None, ge=1)
+    """Cap on training samples (a seeded random subset); None = the whole split."""
+    max_val_samples: int | None = Field(None, ge=1)
+    val_every_epochs: int = Field(1, ge=1)
+    num_workers: int = Field(0, ge=0)
+    feature_workers: int = Field(2, ge=1)
+    threads: int | None = Field(None, ge=1)
+
+
+class ModelConfig(StrictModel):
+    name: str = "anchdrive"
+    features: FeatureConfig = Field(default_factory=FeatureConfig)
+    norm: NormConfig = Field(default_factory=NormConfig)
+    network: NetworkConfig = Field(default_factory=NetworkConfig)
+    anchors: AnchorConfig = Field(default_factory=AnchorConfig)
+    diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
+    loss: LossConfig = Field(default_factory=LossConfig)
+    train: TrainConfig = Field(default_factory=TrainConfig)

@@ -1,0 +1,97 @@
+"""Encoders of the dense (BEV) and sparse (objects, map) branches, the ego status and the command."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import torch
+from torch import nn
+
+from hybridplan.model.config import FeatureConfig, NetworkConfig
+from hybridplan.model.features import EGO_DIM, NUM_POLYLINE_TYPES, OBJECT_DIM, RASTER_CHANNELS
+
+
+def mlp(dims: list[int], last_act: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(dims) - 1):
+        layers.append(nn.Linear(dims[i], dims[i + 1]))
+        if i < len(dims) - 2 or last_act:
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+class BEVEncoder(nn.Module, ABC):
+    """Batch → BEV feature map (B, d_model, H', W') covering the raster area of `RasterConfig`.
+
+    Cell (row, col) of the map covers the same ego-frame area as the raster: columns run with
+    +x (forward), rows with -y. A camera or LiDAR encoder replaces the raster one by producing a
+    map on the same grid from its own batch keys.
+    """
+
+    @abstractmethod
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        ...
+
+
+class RasterBEVEncoder(BEVEncoder):
+    """Small strided CNN over the uint8 BEV raster: strides 2, 4, 8 (128 px → 16 × 16 cells)."""
+
+    def __init__(self, net: NetworkConfig, features: FeatureConfig):
+        super().__init__()
+        c1, c2, c3 = net.bev_channels
+        cin = len(RASTER_CHANNELS)
+
+        def block(a, b, stride):
+            return [nn.Conv2d(a, b, 3, stride, 1, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+
+        self.net = nn.Sequential(*block(cin, c1, 2), *block(c1, c2, 2), *block(c2, c2, 1), *block(c2, c3, 2),
+                                 *block(c3, c3, 1), nn.Conv2d(c3, net.d_model, 1))
+
+    def forward(self, batch):
+        return self.net(batch["raster"].float() * (1.0 / 255.0))
+
+
+class ObjectEncoder(nn.Module):
+    """Per-object MLP over box pose, size, heading (cos, sin), velocity and type one-hot."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.net = mlp([OBJECT_DIM, d, d, d])
+
+    def forward(self, objects: torch.Tensor) -> torch.Tensor:
+        return self.net(objects)
+
+
+class MapEncoder(nn.Module):
+    """PointNet-style polyline encoder: per-point MLP on (x, y, dx, dy), max-pool, + type embedding."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.point = mlp([4, d, d], last_act=True)
+        self.kind = nn.Embedding(NUM_POLYLINE_TYPES, d)
+        self.out = mlp([2 * d, d, d])
+
+    def forward(self, points: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+        d = torch.diff(points, dim=-2, prepend=points[..., :1, :])
+        f = self.point(torch.cat([points, d * 10.0], dim=-1)).amax(dim=-2)
+        return self.out(torch.cat([f, self.kind(kinds)], dim=-1))
+
+
+class EgoEncoder(nn.Module):
+    def __init__(self, d: int):
+        super().__init__()
+        self.net = mlp([EGO_DIM, d, d])
+
+    def forward(self, ego: torch.Tensor) -> torch.Tensor:
+        return self.net(ego)
+
+
+class CommandEncoder(nn.Module):
+    """The 4-way command (LEFT, STRAIGHT, RIGHT, UNKNOWN) as a learned embedding."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.embed = nn.Embedding(4, d)
+
+    def forward(self, command: torch.Tensor) -> torch.Tensor:
+        return self.embed(command)

@@ -1,0 +1,44 @@
+"""Writes `VAL_METRICS.md` beside the shipped checkpoints from the metrics stored in them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+ROWS = (("anchdrive", "AnchDrive (16 static + 4 dynamic anchors, 2 DDIM steps)"),
+        ("static_anchors", "Static anchors only (DiffusionDrive-like, 16 anchors, 2 DDIM steps)"),
+        ("ego_mlp", "Ego-status MLP (ego history + command)"))
+
+
+def _fmt(m: dict, key: str) -> str:
+    v = m.get(key)
+    return "–" if v is None else (f"{100 * v:.1f} %" if key == "collision_rate" else f"{v:.3f}")
+
+
+def write_val_report(checkpoint_dir: str | Path) -> Path:
+    """Table of val ADE, FDE, min FDE and collision rate for every checkpoint present, with the
+    constant-velocity extrapolation on the same samples."""
+    d = Path(checkpoint_dir)
+    lines = ["# Validation metrics of the shipped checkpoints", "",
+             "Measured on the val split of the shared data (maps unseen in training) by the training run",
+             "that produced each checkpoint; top-scored mode for ADE / FDE (4 s) / collisions, min over all",
+             "modes for min FDE. Collision: the ego box at one of the 8 pose times overlaps a recorded agent",
+             "box. Constant velocity: the t0 speed held along the t0 heading (a single mode).", "",
+             "| model | val samples | ADE m | FDE m | min FDE m | collision |", "|---|---|---|---|---|---|"]
+    cv = None
+    for name, label in ROWS:
+        path = d / f"{name}.pt"
+        if not path.is_file():
+            continue
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+        m = ck.get("val_metrics") or {}
+        cv = ck.get("cv_val_metrics") or cv
+        lines.append(f"| {label} | {ck.get('val_samples', '–')} | {_fmt(m, 'ade_m')} | {_fmt(m, 'fde_m')} | "
+                     f"{_fmt(m, 'min_fde_m')} | {_fmt(m, 'collision_rate')} |")
+    if cv:
+        lines.append(f"| Constant velocity | same | {_fmt(cv, 'ade_m')} | {_fmt(cv, 'fde_m')} | "
+                     f"{_fmt(cv, 'min_fde_m')} | {_fmt(cv, 'collision_rate')} |")
+    out = d / "VAL_METRICS.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out

@@ -1,0 +1,70 @@
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hybridplan.data.cache import SceneCache
+from hybridplan.model import AnchDrivePolicy
+from hybridplan.model import train as train_mod
+from hybridplan.model.anchors import kmeans_static_anchors
+from hybridplan.model.ego_mlp import EgoMLPConfig, EgoMLPPolicy, train_ego_mlp
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY_CONFIG = ROOT / "configs" / "model" / "tiny.yaml"
+
+
+def test_train_resume_and_load(tiny_cache, tmp_path, scenes):
+    out = tmp_path / "run"
+    args = ["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(out), "--no-progress",
+            "--epochs", "1"]
+    assert train_mod.main(args) == 0
+    ck = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert ck["epoch"] == 0 and set(ck["val_metrics"]) == {"ade_m", "fde_m", "min_fde_m", "collision_rate"}
+    futures = torch.load(next((out / "features").glob("train-*.pt")), weights_only=True)["future_xyh"].numpy()
+    assert np.allclose(ck["static_anchors_xyh"].numpy(), kmeans_static_anchors(futures, 4, 0))
+    assert train_mod.main(args[:-1] + ["2", "--resume", str(out / "checkpoint.pt")]) == 0
+    with open(out / "train_log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["epoch"] for r in rows] == ["1", "2"] and float(rows[1]["val_ade_m"]) > 0
+    policy = AnchDrivePolicy.from_checkpoint(out / "checkpoint.pt")
+    props = policy.propose(scenes[0].observation())
+    assert props.trajectories_xyh.shape == (8, 8, 3)
+
+
+def test_train_reports_bad_input(tiny_cache, tmp_path, capsys):
+    rc = train_mod.main(["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(tmp_path),
+                         "network.d_model=-1"])
+    assert rc == 2 and "network.d_model" in capsys.readouterr().err
+    rc = train_mod.main(["--config", str(TINY_CONFIG), "--data", str(tmp_path / "nope"), "--out", str(tmp_path)])
+    assert rc == 2
+
+
+def test_ego_mlp_trains_and_loads(tiny_cache, tmp_path, scenes):
+    cfg = EgoMLPConfig(hidden=32, layers=2, epochs=30, batch_size=8, workers=1)
+    metrics = train_ego_mlp(tiny_cache, tmp_path / "ego.pt", cfg)
+    assert metrics["ade_m"] > 0
+    policy = EgoMLPPolicy.from_checkpoint(tmp_path / "ego.pt")
+    plan = policy.plan(scenes[0].observation())
+    assert plan.shape == (8, 3) and np.all(np.isfinite(plan))
+    fresh = EgoMLPPolicy.from_config({"hidden": 32, "layers": 2})
+    assert fresh.plan_batch(scenes[:3]).shape == (3, 8, 3)
+
+
+@pytest.mark.ddp
+def test_ddp_two_processes_gloo(tiny_cache, tmp_path):
+    out = tmp_path / "ddp"
+    env = dict(os.environ, CUDA_VISIBLE_DEVICES="", OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "hybridplan.model.train", "--config", str(TINY_CONFIG), "--data", str(tiny_cache),
+           "--out", str(out), "--no-progress", "--epochs", "1", "train.batch_size=4"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "world 2" in proc.stdout
+    ck = torch.load(out / "checkpoint.pt", weights_only=True)
+    n_train = len(SceneCache(tiny_cache).split("train"))
+    assert ck["step"] == (n_train // 2) // 4
