@@ -68,12 +68,6 @@ def _cmd_plot_scene(args) -> int:
     return 0
 
 
-def _cmd_train(args) -> int:
-    from hybridplan.model.train import main as train_main
-
-    return train_main(args.train_args)
-
-
 def _cmd_plan(args) -> int:
     from hybridplan.planner import HybridPlanner, format_score_table
     from hybridplan.planner_viz import save_plan_figure
@@ -145,9 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--out", default="scene.png")
     ps.set_defaults(func=_cmd_plot_scene)
 
-    tr = sub.add_parser("train", help="train an AnchDrive model (see hybridplan.model.train)", add_help=False)
-    tr.add_argument("train_args", nargs=argparse.REMAINDER)
-    tr.set_defaults(func=_cmd_train)
+    sub.add_parser("train", help="train an AnchDrive model: hybridplan train --config CFG --data CACHE "
+                   "(hybridplan train --help for all options)")
 
     pl = sub.add_parser("plan", help="plan one scenario sample and draw the Figure 2 view")
     pl.add_argument("--scenario", required=True)
@@ -181,6 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["train"]:  # its own parser (also used by torchrun): pass everything through
+        from hybridplan.model.train import main as train_main
+
+        return train_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -62,3 +62,9 @@ def test_data_build_command(tmp_path, data_dir):
                  "--quiet"])
     assert proc.returncode == 0, proc.stderr
     assert "unreadable" in proc.stdout and "broken.xml" in proc.stdout
+
+
+def test_train_command_reports_a_missing_config(tmp_path):
+    proc = _run(["-m", "hybridplan.cli", "train", "--config", str(tmp_path / "missing.yaml"), "--data", str(tmp_path)])
+    assert proc.returncode == 2
+    assert "missing.yaml" in proc.stderr and "Traceback" not in proc.stderr
