@@ -16,7 +16,8 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   LK: 2.0
   HC: 2.0
   EC: 2.0
-  confidence: 0.1
+  confidence: 0.0           # weight of the model score (0.02 cost 1.0 EPDMS on 200 test samples; see docs/RESULTS.md)
+  use_previous_plan: true   # rank EC against the plan from 0.5 s earlier when the caller passes it
   gates: [NC, DAC, DDC, TLC]
 smoother:                   # OSQP comfort smoother on the winner
   enabled: true

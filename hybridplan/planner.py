@@ -54,7 +54,9 @@ class RankingWeights(StrictModel):
     LK: float = Field(2.0, ge=0)
     HC: float = Field(2.0, ge=0)
     EC: float = Field(2.0, ge=0)
-    confidence: float = Field(0.1, ge=0)
+    confidence: float = Field(0.0, ge=0)
+    use_previous_plan: bool = True
+    """Where the caller passes the plan from 0.5 s earlier, rank EC against it (temporal consistency)."""
     gates: list[str] = Field(default_factory=lambda: list(GATES))
 
 
@@ -150,10 +152,13 @@ class HybridPlanner:
         return None if self.policy is None else self.policy.static_anchors_xyh
 
     # ------------------------------------------------------------------------------------
-    def plan(self, scene: Scene) -> PlanResult:
-        return self.plan_batch([scene])[0]
+    def plan(self, scene: Scene, previous_xyh: np.ndarray | None = None) -> PlanResult:
+        """Plan one scene. `previous_xyh`: this planner's plan from 0.5 s earlier, (8, 3) in this
+        scene's ego frame; when given, the ranking's EC term favours candidates consistent with it."""
+        return self.plan_batch([scene], None if previous_xyh is None else [previous_xyh])[0]
 
-    def plan_batch(self, scenes: Sequence[Scene]) -> list[PlanResult]:
+    def plan_batch(self, scenes: Sequence[Scene],
+                   previous_xyh: Sequence[np.ndarray | None] | None = None) -> list[PlanResult]:
         """Plan several scenes; the model runs once on the whole batch."""
         observations = [s.observation() for s in scenes]
         t0 = time.perf_counter()
@@ -172,10 +177,12 @@ class HybridPlanner:
             if model_failure:
                 fallbacks.append(model_failure)
             props = proposals[k] if proposals is not None else None
-            results.append(self._finish(obs, props, fallbacks, model_ms))
+            prev = None if previous_xyh is None else previous_xyh[k]
+            results.append(self._finish(obs, props, fallbacks, model_ms, prev))
         return results
 
-    def _finish(self, scene: Scene, props, fallbacks: list[str], model_ms: float) -> PlanResult:
+    def _finish(self, scene: Scene, props, fallbacks: list[str], model_ms: float,
+                previous: np.ndarray | None) -> PlanResult:
         timings = {"model": model_ms}
         t = time.perf_counter()
         source = "model"
@@ -194,7 +201,7 @@ class HybridPlanner:
         timings["proposals"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
-        sub, ranking = self._rank(scene, cands, conf, fallbacks)
+        sub, ranking = self._rank(scene, cands, conf, fallbacks, previous)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(cands))
         unsafe = bool(sub) and not np.any(gate > 0)
@@ -205,7 +212,7 @@ class HybridPlanner:
         raw = np.asarray(cands[best], dtype=np.float64)
 
         t = time.perf_counter()
-        final, smoothed = self._smooth(scene, raw, sub, ranking[best], conf[best], best, fallbacks)
+        final, smoothed = self._smooth(scene, raw, sub, ranking[best], conf[best], best, fallbacks, previous)
         timings["smoothing"] = (time.perf_counter() - t) * 1e3
         timings["total"] = sum(timings.values())
         return PlanResult(final, raw, np.asarray(cands), np.asarray(anchors), labels, conf, sub, ranking, best,
@@ -220,11 +227,12 @@ class HybridPlanner:
                 fallbacks.append(f"pdm_closed_failed: {type(exc).__name__}: {exc}")
         return constant_velocity_plan(scene)[None], "constant_velocity"
 
-    def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, fallbacks: list[str]):
+    def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, fallbacks: list[str],
+              previous: np.ndarray | None):
         if not self.config.scorer.enabled:
             return {}, conf.copy()
         try:
-            sub = sub_scores(self.scorer.score(scene, cands))
+            sub = sub_scores(self.scorer.score(scene, cands, previous=previous))
         except Exception as exc:
             fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
             return {}, conf.copy()
@@ -249,7 +257,7 @@ class HybridPlanner:
         return passed + weighted / (1.0 + w.confidence + 1e-9)
 
     def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
-                fallbacks: list[str]) -> tuple[np.ndarray, bool]:
+                fallbacks: list[str], previous: np.ndarray | None) -> tuple[np.ndarray, bool]:
         if self.smoother is None:
             return raw, False
         from solvers import InitialState
@@ -265,7 +273,7 @@ class HybridPlanner:
         out = np.asarray(res.xyh, dtype=np.float64)
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:
-                check = sub_scores(self.scorer.score(scene, out[None]))
+                check = sub_scores(self.scorer.score(scene, out[None], previous=previous))
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False

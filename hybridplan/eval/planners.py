@@ -1,7 +1,8 @@
 """Planners the evaluation knows by name. Each maps an observation to 8 poses in the ego frame.
 
 A name may carry options: `anchdrive:steps=3`, `anchdrive:checkpoint=checkpoints/x.pt`,
-`hybrid:config=configs/planner.yaml`. Only `human` reads ground truth (it *is* the recorded
+`hybrid:config=configs/planner.yaml`, and for `hybrid` any dotted planner-config override,
+`hybrid:model.enabled=false`. Only `human` reads ground truth (it *is* the recorded
 future); every other planner is handed `scene.observation()`.
 """
 
@@ -23,8 +24,11 @@ class UnknownPlannerError(ValueError):
 @dataclass
 class NamedPlanner:
     name: str
-    plan: Callable[[Scene], np.ndarray]
+    plan: Callable[..., np.ndarray]
+    """`plan(scene)` or, with `uses_previous`, `plan(scene, previous_xyh)`: 8 poses in the ego frame."""
     reads_truth: bool = False
+    uses_previous: bool = False
+    """The planner takes its own plan from 0.5 s earlier (in the current ego frame) as an input."""
     reset: Callable[[], None] = lambda: None
     """Forget state carried between calls (the smoother's warm start) so results do not depend on order."""
 
@@ -84,13 +88,17 @@ def make_planner(spec: str, planner_config: str | None = None) -> NamedPlanner:
         overrides = [f"model.denoising_steps={opts['steps']}"] if "steps" in opts else []
         if "checkpoint" in opts:
             overrides.append(f"model.checkpoint={opts['checkpoint']}")
+        overrides += [f"{k}={v}" for k, v in opts.items() if "." in k]  # e.g. hybrid:model.enabled=false
         planner = HybridPlanner.from_config(opts.get("config", planner_config), overrides=overrides)
 
         def reset() -> None:
             if planner.smoother is not None:
                 planner.smoother.reset()
 
-        return NamedPlanner(spec, lambda scene: planner.plan(scene).trajectory_xyh, reset=reset)
+        def plan(scene: Scene, previous_xyh: np.ndarray | None = None) -> np.ndarray:
+            return planner.plan(scene, previous_xyh).trajectory_xyh
+
+        return NamedPlanner(spec, plan, reset=reset, uses_previous=planner.config.ranking.use_previous_plan)
     raise UnknownPlannerError(f"unknown planner {name!r}; known: {', '.join(PLANNER_NAMES)}")
 
 

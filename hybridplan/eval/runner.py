@@ -85,20 +85,20 @@ class _Worker:
         for planner in self.planners:
             planner.reset()
             view = scene if planner.reads_truth else scene.observation()
-            t = time.perf_counter()
-            try:
-                traj = np.asarray(planner.plan(view), dtype=np.float64)
-                error = ""
-            except Exception as exc:  # a planner that raises scores 0 and is reported, not fatal
-                traj, error = np.full((8, 3), np.nan), f"{type(exc).__name__}: {exc}"
-            latency_ms = (time.perf_counter() - t) * 1e3
-            previous = None
-            if prev is not None and not error:
+            previous, error = None, ""
+            if prev is not None:  # the plan made 0.5 s earlier, for EC (and as input to planners that use it)
                 try:
                     prev_view = prev if planner.reads_truth else prev.observation()
                     previous = to_current_frame(prev, scene, np.asarray(planner.plan(prev_view), dtype=np.float64))
                 except Exception as exc:
                     error = f"previous plan: {type(exc).__name__}: {exc}"
+            t = time.perf_counter()
+            try:
+                args = (view, previous) if planner.uses_previous else (view,)
+                traj = np.asarray(planner.plan(*args), dtype=np.float64)
+            except Exception as exc:  # a planner that raises scores 0 and is reported, not fatal
+                traj, error = np.full((8, 3), np.nan), f"{type(exc).__name__}: {exc}"
+            latency_ms = (time.perf_counter() - t) * 1e3
             table = self._score(scene, traj, previous)
             # the human row is the recorded future scored as is; every other row gets the human filter
             if not planner.reads_truth:
