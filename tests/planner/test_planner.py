@@ -169,3 +169,15 @@ def test_config_file_error_names_the_file(tmp_path):
     bad.write_text("model:\n  enabled: true\n  chekpoint: x.pt\n")
     with pytest.raises(ConfigError, match="planner.yaml: model.chekpoint"):
         HybridPlanner.from_config(bad)
+
+
+def test_previous_plan_enters_the_ranking_through_ec(planner):
+    scene = synthetic.straight_road(speed_mps=10.0)
+    alone = planner.plan(scene)
+    assert np.all(alone.sub_scores["EC"] == 1.0)          # no previous plan: EC is 1 for every candidate
+    # made 0.5 s ago at 10 m/s, seen from the current ego frame: it started 5 m behind
+    steady = np.column_stack([-5.0 + 5.0 * np.arange(1, 9), np.zeros(8), np.zeros(8)])
+    with_prev = planner.plan(scene, previous_xyh=steady)
+    ec = with_prev.sub_scores["EC"]
+    assert ec.min() == 0.0 and ec.max() == 1.0             # it now separates consistent from inconsistent plans
+    assert ec[with_prev.chosen_index] == 1.0
