@@ -5,6 +5,7 @@ model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   denoising_steps: null     # null = the checkpoint's default (2)
   device: cpu
   seed: 0
+  torch_threads: 1          # process-wide intra-op threads for inference (null = torch's choice)
 proposals:
   include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
 scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)

@@ -36,6 +36,9 @@ class ModelStage(StrictModel):
     denoising_steps: int | None = Field(None, ge=1, le=5)
     device: str = "cpu"
     seed: int = 0
+    torch_threads: int | None = Field(1, ge=1)
+    """Intra-op threads for inference (process-wide); batch-1 inference of this small model gains nothing
+    from more, and extra threads spinning against other work on a 2-core machine cost 100× (null = torch's choice)."""
 
 
 class ProposalStage(StrictModel):
@@ -122,7 +125,12 @@ class HybridPlanner:
         self.policy = None
         self.model_error: str | None = None
         if config.model.enabled:
+            import torch
+
             from hybridplan.model import AnchDrivePolicy
+
+            if config.model.torch_threads:
+                torch.set_num_threads(config.model.torch_threads)
 
             try:
                 self.policy = AnchDrivePolicy.from_checkpoint(
