@@ -13,11 +13,8 @@ overridden, and writes OUT/heads_<name>.pt (without optimizer state) and its CSV
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
-
-import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -25,6 +22,7 @@ sys.path.insert(0, str(ROOT))
 from hybridplan.config import default_data_dir  # noqa: E402
 from hybridplan.data.cache import build_cache  # noqa: E402
 from hybridplan.model import train  # noqa: E402
+from hybridplan.model.checkpoint import export_run  # noqa: E402
 
 VARIANTS = {"bev": "[bev]", "bev_objects": "[bev, objects]", "bev_objects_map": "[bev, objects, map]"}
 
@@ -52,10 +50,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"anchors.dynamic_heads={VARIANTS[name]}", f"name=heads_{name}"])
         if rc != 0:
             return rc
-        ck = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)
-        ck.pop("optimizer", None)
-        torch.save(ck, out / f"heads_{name}.pt")
-        shutil.copyfile(run / "train_log.csv", out / f"heads_{name}_train_log.csv")
+        export_run(run, out / f"heads_{name}.pt")
     return 0
 
 

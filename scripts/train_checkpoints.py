@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -25,18 +24,16 @@ sys.path.insert(0, str(ROOT))
 from hybridplan.config import default_data_dir  # noqa: E402
 from hybridplan.data.cache import build_cache  # noqa: E402
 from hybridplan.model import train  # noqa: E402
+from hybridplan.model.checkpoint import export_run  # noqa: E402
 from hybridplan.model.report import write_val_report  # noqa: E402
 
 VARIANTS = ("anchdrive", "static_anchors")
 
 
 def ship(run_dir: Path, out: Path, name: str) -> None:
-    ck = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)
-    ck.pop("optimizer", None)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.save(ck, out / f"{name}.pt")
+    path = export_run(run_dir, out / f"{name}.pt")
+    ck = torch.load(path, map_location="cpu", weights_only=True)
     (out / f"{name}.yaml").write_text(yaml.safe_dump(json.loads(ck["config_json"]), sort_keys=False))
-    shutil.copyfile(run_dir / "train_log.csv", out / f"{name}_train_log.csv")
 
 
 def main(argv: list[str] | None = None) -> int:

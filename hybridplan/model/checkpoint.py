@@ -8,6 +8,7 @@ state (epoch, step, optimizer, rng) and metrics.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -66,3 +67,15 @@ def load_state(path: str | Path, module: torch.nn.Module, state_dict: dict) -> N
     except RuntimeError as exc:
         lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
         raise CheckpointError(f"{path}: weights do not fit the model ({' '.join(lines[:3])[:400]})") from None
+
+
+def export_run(run_dir: str | Path, out_checkpoint: str | Path) -> Path:
+    """Copy a training run's checkpoint without optimizer state to `out_checkpoint`, with its CSV log
+    beside it as `<stem>_train_log.csv`; returns the written checkpoint path."""
+    run_dir, out_checkpoint = Path(run_dir), Path(out_checkpoint)
+    ck = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)
+    ck.pop("optimizer", None)
+    out_checkpoint.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(ck, out_checkpoint)
+    shutil.copyfile(run_dir / "train_log.csv", out_checkpoint.with_name(f"{out_checkpoint.stem}_train_log.csv"))
+    return out_checkpoint
