@@ -67,7 +67,7 @@ def timed(fn, *args):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cache", default="/tmp/cache")
+    ap.add_argument("--cache", default=None, help="dataset cache folder (default: load files from the data folder)")
     ap.add_argument("--scenes", type=int, default=200)
     ap.add_argument("--human-split", action="store_true", help="also score every human future of the test split")
     args = ap.parse_args()
