@@ -68,11 +68,11 @@ def _cmd_plot_scene(args) -> int:
     return 0
 
 
-def _cmd_plan(args) -> int:
+def _plan_and_draw(scene, args) -> int:
+    """Plan `scene` with the planner of `args.config` / overrides, print the table, write the figure."""
     from hybridplan.planner import HybridPlanner, format_score_table
     from hybridplan.planner_viz import save_plan_figure
 
-    scene, _ = _load_one_scene(args.scenario, args.index)
     planner = HybridPlanner.from_config(args.config, overrides=args.overrides)
     result = planner.plan(scene)
     print(format_score_table(result))
@@ -81,29 +81,25 @@ def _cmd_plan(args) -> int:
     return 0
 
 
-def _cmd_demo(args) -> int:
-    from hybridplan.planner import HybridPlanner, format_score_table
-    from hybridplan.planner_viz import save_plan_figure
+def _cmd_plan(args) -> int:
+    scene, _ = _load_one_scene(args.scenario, args.index)
+    return _plan_and_draw(scene, args)
 
+
+def _cmd_demo(args) -> int:
     data = Path(args.data) if args.data else default_data_dir()
-    planner = HybridPlanner.from_config(args.config, overrides=args.overrides)
     if data.is_dir():
         from hybridplan.data import load_commonroad
 
         scenes = load_commonroad(data / args.scenario)
         scene = scenes[min(args.index, len(scenes) - 1)]
-        origin = f"real scene {scene.scene_id}"
+        print(f"demo: real scene {scene.scene_id}")
     else:
         from hybridplan.data.synthetic import junction_crossing
 
         scene = junction_crossing()
-        origin = f"synthetic scene ({data} not found)"
-    result = planner.plan(scene)
-    print(f"demo: {origin}")
-    print(format_score_table(result))
-    out = save_plan_figure(scene, result, args.out, static_anchors_xyh=planner.static_anchors_xyh)
-    print(f"wrote {out}")
-    return 0
+        print(f"demo: synthetic scene ({data} not found)")
+    return _plan_and_draw(scene, args)
 
 
 def _cmd_bench(args) -> int:
