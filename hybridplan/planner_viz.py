@@ -10,7 +10,7 @@ import numpy as np
 
 from hybridplan.planner import PlanResult
 from hybridplan.scene import Scene
-from hybridplan.viz import HEAD_COLORS, auto_view, draw_scene, draw_trajectories
+from hybridplan.viz import HEAD_COLORS, auto_view, draw_scene, draw_trajectories, save_figure
 
 
 def save_plan_figure(scene: Scene, result: PlanResult, out: str | Path,
@@ -50,9 +50,4 @@ def save_plan_figure(scene: Scene, result: PlanResult, out: str | Path,
     bx.set_title("(b) static anchors (k-means of human futures)", fontsize=9)
     bx.set_xlabel("x (m)")
     bx.legend(loc="upper left", fontsize=7)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)

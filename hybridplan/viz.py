@@ -87,10 +87,15 @@ def save_scene_figure(scene: Scene, out: str | Path, title: str | None = None) -
     draw_scene(ax, scene, view_m=auto_view(scene))
     ax.set_title(title or scene.scene_id, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
+    return save_figure(fig, out, dpi=120)
+
+
+def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write (creating the folder) and close a figure."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
 
