@@ -8,7 +8,8 @@ Times, per scene:
   for a re-check), in eval mode and in rank mode (on `scene.observation()`, as the planner calls it);
 - the collision stage alone, FCL versus the oracle, on identical inputs (the decisions must agree).
 Also the fraction of recorded human futures with NC = DAC = 1 (on the 200 scenes, and on the
-whole test split with --human-split). The last line printed is one JSON object.
+whole test split with --human-split, by data origin, tracked by the
+spec's LQR and replayed untracked). The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/bench_scorer.py [--cache /tmp/cache] [--scenes 200] [--human-split]
 """
@@ -115,12 +116,18 @@ def main() -> None:
         human_ok.append(table.nc[0] == 1 and table.dac[0] == 1)
 
     split_fraction = None
+    by_origin: dict[str, list[tuple[float, float]]] = {}
     if args.human_split and cache is not None:
         scorer = EPDMScorer(mode="eval", cache_size=1)
-        ok = [float(t.nc[0] == 1 and t.dac[0] == 1)
-              for t in (scorer.score_human(cache.scene(r)) for r in cache.split("test"))]
-        split_fraction = float(np.mean(ok))
-        split_n = len(ok)
+        sim = scorer.config.sim.model_copy(update={"tracker": "replay"})
+        replay = EPDMScorer(scorer.config.model_copy(update={"sim": sim}), mode="eval", cache_size=1)
+        for r in cache.split("test"):
+            scene = cache.scene(r)
+            pair = tuple(float(t.nc[0] == 1 and t.dac[0] == 1) for t in (scorer.score_human(scene),
+                                                                         replay.score_human(scene)))
+            by_origin.setdefault(r.stem.split("-")[0], []).append(pair)
+        every = np.array([p for v in by_origin.values() for p in v])
+        split_fraction, replay_fraction, split_n = float(every[:, 0].mean()), float(every[:, 1].mean()), len(every)
 
     med = {k: float(np.median(v)) for k, v in (("fcl", t_fcl), ("oracle", t_oracle), ("col_fcl", t_col_fcl),
                                                 ("col_oracle", t_col_oracle), ("warm", t_warm), ("rank", t_rank),
@@ -139,6 +146,12 @@ def main() -> None:
     print(f"scenes where FCL and oracle agree on every decision and score: {agree}/{decisions}")
     print(f"human futures with NC = DAC = 1: {np.mean(human_ok):.3f} of {len(human_ok)} benchmark scenes"
           + (f"; {split_fraction:.3f} of {split_n} test-split samples" if split_fraction is not None else ""))
+    if by_origin:
+        print(f"{'test split, by origin':24s} {'samples':>8s} {'tracked':>8s} {'replayed':>9s}")
+        for name, v in sorted(by_origin.items()):
+            v = np.array(v)
+            print(f"{name:24s} {len(v):8d} {v[:, 0].mean():8.3f} {v[:, 1].mean():9.3f}")
+        print(f"{'all':24s} {split_n:8d} {split_fraction:8.3f} {replay_fraction:9.3f}")
     result = {
         "fcl_ms_per_scene": round(med["fcl"], 3),
         "shapely_ms_per_scene": round(med["oracle"], 3),
@@ -152,6 +165,9 @@ def main() -> None:
         "decisions_agree_fraction": agree / decisions,
         "human_nc_dac_ok_fraction": round(float(split_fraction if split_fraction is not None else np.mean(human_ok)), 4),
         "human_nc_dac_ok_fraction_bench_scenes": round(float(np.mean(human_ok)), 4),
+        "human_nc_dac_ok_fraction_replayed": round(replay_fraction, 4) if split_fraction is not None else None,
+        "human_nc_dac_ok_fraction_by_origin": {k: round(float(np.mean([p[0] for p in v])), 4)
+                                               for k, v in sorted(by_origin.items())} or None,
         "scenes": len(scenes),
         "candidates": CANDIDATES,
     }

@@ -3,6 +3,7 @@
 weights: {ep: 5.0, ttc: 5.0, lk: 2.0, hc: 2.0, ec: 2.0}
 area:
   drivable_tolerance_m: 0.05        # corners this close to a lane count as on the road (lanelet seams)
+  map_edge_extension_m: 100.0       # lanes cut by the edge of the mapped area continue straight this far
 collision:
   stopped_ego_speed_mps: 0.05
   stopped_agent_speed_mps: 0.005
@@ -47,6 +48,7 @@ forecast:                           # rank mode only (eval uses recorded futures
   offset_decay_time_s: null         # lateral offset to the centerline: null keeps it
 sim:
   dt_s: 0.1
+  tracker: lqr                      # lqr (the spec's) | replay (diagnostic: the plan untracked)
   lqr:
     q_longitudinal: 10.0
     r_longitudinal: 1.0

@@ -60,6 +60,8 @@ class AreaConfig(StrictModel):
     drivable_tolerance_m: float = Field(0.05, ge=0, le=1.0)
     """A corner in no lane but this close to one is on the road: adjacent lanelets of real maps
     leave sub-millimetre gaps between their shared bounds."""
+    map_edge_extension_m: float = Field(100.0, ge=0)
+    """Lanes cut by the edge of the mapped area continue straight this far (0: not at all)."""
 
 
 class DDCConfig(StrictModel):

@@ -38,15 +38,52 @@ def _polygon(xy: np.ndarray):
     return shapely.union_all(parts) if parts else shapely.Polygon()
 
 
-class MapGeometry:
-    """Lane polygons (prepared), their chain neighbourhoods, intersection and red-light masks."""
+def map_edge_ends(lanes) -> set[int]:
+    """Ids of the lanes whose end is the edge of the mapped area rather than a road end: no
+    successor, and no same-direction lateral neighbour with a successor (a merge lane that ends
+    beside a continuing lane is a real end; a crop line cuts every lane beside it)."""
+    by_id = {lane.id: lane for lane in lanes}
+    out = set()
+    for lane in lanes:
+        if lane.successors:
+            continue
+        beside = [by_id.get(nid) for nid, same in ((lane.left_id, lane.left_same_direction),
+                                                   (lane.right_id, lane.right_same_direction)) if nid >= 0 and same]
+        if not any(n is not None and n.successors for n in beside):
+            out.add(lane.id)
+    return out
 
-    def __init__(self, map_data: MapData):
+
+def _end_stub(lane, length_m: float) -> np.ndarray:
+    """Ring continuing the lane's end edge straight along its last centerline direction."""
+    c = lane.center_xy_m
+    d = c[-1] - c[-2]
+    norm = float(np.hypot(*d))
+    d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
+    left, right = lane.left_xy_m[-1], lane.right_xy_m[-1]
+    return np.array([left, left + length_m * d, right + length_m * d, right])
+
+
+class MapGeometry:
+    """Lane polygons (prepared), their chain neighbourhoods, intersection and red-light masks.
+
+    With `map_edge_extension_m` > 0 every lane in `map_edge_ends` continues straight for that
+    length past its end: the files are crops of a larger road network, and a recorded car that
+    drives on past the crop line has not left the road.
+    """
+
+    def __init__(self, map_data: MapData, map_edge_extension_m: float = 0.0):
         self.map = map_data
         self.lanes = list(map_data.lanes)
         self.lane_ids = np.array([lane.id for lane in self.lanes], dtype=np.int64)
         self.col = {int(lid): i for i, lid in enumerate(self.lane_ids)}
+        self.map_edge_extension_m = float(map_edge_extension_m)
+        self.open_end_ids = map_edge_ends(self.lanes) if self.map_edge_extension_m > 0 else set()
         self.polygons = [_polygon(lane.polygon_xy_m) for lane in self.lanes]
+        for i, lane in enumerate(self.lanes):
+            if lane.id in self.open_end_ids and not self.polygons[i].is_empty:
+                stub = _polygon(_end_stub(lane, self.map_edge_extension_m))
+                self.polygons[i] = shapely.union(self.polygons[i], stub)
         for p in self.polygons:
             shapely.prepare(p)
         n = len(self.lanes)
@@ -136,6 +173,7 @@ class RouteGeometry:
         line = line[keep]
         if len(line) < 2:
             line = np.vstack([line[:1], line[:1] + [1e-2, 0.0]])
+        line = self._continue_past_map_edge(geom, route, line)
         self.centerline_xy_m = line
         self.line = shapely.LineString(line)
         shapely.prepare(self.line)
@@ -163,6 +201,17 @@ class RouteGeometry:
                     against.add(nid)
         against = lateral_closure(against) - with_route
         self.oncoming_mask = np.isin(geom.lane_ids, sorted(against))
+
+    @staticmethod
+    def _continue_past_map_edge(geom: MapGeometry, route: Route, line: np.ndarray) -> np.ndarray:
+        """The centerline, continued straight as its last lane's stub when it ends at a map edge."""
+        if not route.lane_ids or route.lane_ids[-1] not in geom.open_end_ids:
+            return line
+        last = geom.lanes[geom.col[int(route.lane_ids[-1])]]
+        if np.hypot(*(line[-1] - last.center_xy_m[-1])) > 1.0:
+            return line                                   # the route stops before the lane's end
+        d = line[-1] - line[-2]
+        return np.vstack([line, line[-1] + geom.map_edge_extension_m * d / np.hypot(*d)])
 
     def project(self, xy_m: np.ndarray) -> np.ndarray:
         """Arclength along the centerline of the closest point to each point (..., 2)."""

@@ -179,7 +179,7 @@ class EPDMScorer:
 
     def _build_context(self, scene: Scene) -> SceneContext:
         cfg = self.config
-        geom = MapGeometry(scene.map)
+        geom = MapGeometry(scene.map, cfg.area.map_edge_extension_m)
         # eval gets no map: the reference proposals keep constant-velocity leaders there
         if self.mode == "rank" and geom.lanes:
             forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s, map_data=scene.map,

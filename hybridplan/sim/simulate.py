@@ -8,6 +8,7 @@ simulated rear-axle states converted back to box centres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -48,6 +49,9 @@ class VehicleConfig(StrictModel):
 
 class SimConfig(StrictModel):
     dt_s: float = Field(DT_S, gt=0)
+    tracker: Literal["lqr", "replay"] = "lqr"
+    """`lqr`: the spec's tracker and bicycle; `replay`: the interpolated plan itself, untracked (a
+    diagnostic that separates what the map says about the poses from what tracking adds)."""
     lqr: LQRConfig = Field(default_factory=LQRConfig)
     vehicle: VehicleConfig = Field(default_factory=VehicleConfig)
 
@@ -144,6 +148,8 @@ def simulate_plans(plans_xyh: np.ndarray, start: InitialState, length_m: float,
     params = config.vehicle_params(length_m)
     dt = config.dt_s
     plans = np.asarray(plans_xyh, dtype=np.float64)
+    if config.tracker == "replay":
+        return replay_plans(plans, start, params.wheelbase_m, dt)
     k = plans.shape[0]
     ref_xy, ref_h = interpolate_plans(plans, start)
     lr = params.rear_axle_to_center_m
@@ -165,3 +171,15 @@ def simulate_plans(plans_xyh: np.ndarray, start: InitialState, length_m: float,
     centre = np.stack([out[0] + lr * np.cos(heading), out[1] + lr * np.sin(heading)], axis=-1)
     yaw_rate = out[3] * np.tan(out[5]) / params.wheelbase_m
     return SimulatedStates(centre, heading, out[3], out[4], out[5], yaw_rate, ref_xy, ref_h, dt)
+
+
+def replay_plans(plans_xyh: np.ndarray, start: InitialState, wheelbase_m: float, dt_s: float = DT_S) -> SimulatedStates:
+    """The interpolated plans as states, untracked: speed and acceleration by finite differences of
+    the positions, yaw rate of the headings, steering from the yaw rate."""
+    ref_xy, ref_h = interpolate_plans(np.asarray(plans_xyh, dtype=np.float64), start)
+    step = np.linalg.norm(np.diff(ref_xy, axis=1), axis=-1) / dt_s
+    speed = np.concatenate([np.full((len(ref_xy), 1), start.speed_mps), step], axis=1)
+    accel = np.concatenate([np.full((len(ref_xy), 1), start.accel_mps2), np.diff(speed, axis=1) / dt_s], axis=1)
+    yaw_rate = np.concatenate([np.full((len(ref_xy), 1), start.yaw_rate_radps), np.diff(ref_h, axis=1) / dt_s], axis=1)
+    steering = np.arctan(wheelbase_m * yaw_rate / np.maximum(speed, 0.5))
+    return SimulatedStates(ref_xy.copy(), ref_h.copy(), speed, accel, steering, yaw_rate, ref_xy, ref_h, dt_s)

@@ -6,8 +6,11 @@ from hybridplan.scoring.oracle import ShapelyCollisionChecker
 from hybridplan.scoring.pdm import PDMClosedPlanner
 
 HUMAN_NC_DAC_MIN = 0.85
-"""Measured 0.89 on these files and ≈0.93 on the test split (benchmarks/bench_scorer.py); failures are LQR tracking
-overshoot in tight turns and map gaps (docs/scoring.md)."""
+"""Measured 0.89 on these files and 0.91 on the test split (benchmarks/bench_scorer.py); most failures are the
+spec's LQR lagging through tight, fast turns of the SUMO-simulated files (docs/scoring.md)."""
+HUMAN_REPLAYED_NC_DAC_MIN = 0.94
+"""The same futures replayed untracked (`sim.tracker: replay`): what the map and the boxes alone say. Measured
+0.958 on these files and 0.973 on the test split; the rest are recorded boxes over the road edge."""
 
 
 def perturbed_plans(scene, rng, k=20):
@@ -49,6 +52,16 @@ def test_fcl_and_shapely_oracle_agree_on_every_decision(scorer, real_scenes):
 def test_human_futures_mostly_collision_free_and_on_road(scorer, real_scenes):
     ok = [float(t.nc[0] == 1 and t.dac[0] == 1) for t in (scorer.score_human(s) for s in real_scenes[::3])]
     assert np.mean(ok) >= HUMAN_NC_DAC_MIN, np.mean(ok)
+
+
+def test_replayed_human_futures_stay_on_the_road(scorer, real_scenes):
+    from hybridplan.scoring import EPDMScorer
+    replay = EPDMScorer(scorer.config.model_copy(update={"sim": scorer.config.sim.model_copy(
+        update={"tracker": "replay"})}))
+    tables = [replay.score_human(s) for s in real_scenes[::3]]
+    np.testing.assert_allclose(tables[0].states.xy_m[0], tables[0].states.reference_xy_m[0])
+    ok = [float(t.nc[0] == 1 and t.dac[0] == 1) for t in tables]
+    assert np.mean(ok) >= HUMAN_REPLAYED_NC_DAC_MIN, np.mean(ok)
 
 
 def test_rank_mode_and_pdm_planner_on_real_observations(rank_scorer, scorer, real_scenes):

@@ -123,3 +123,19 @@ def test_rollout_is_controls_then_propagate_number_for_number():
         if step < 40:
             accel, rate = lqr.controls(step, state[0], state[1], state[2], state[3], state[5])
             state = propagate(*state, accel, rate, params, 0.1)
+
+
+def test_replay_tracker_returns_the_interpolated_plan_with_its_derivatives():
+    start = InitialState(np.zeros(2), 0.0, 6.0, 0.0)
+    t = np.arange(1, 9) * 0.5
+    radius, speed = 30.0, 6.0
+    ang = speed * t / radius
+    arc = np.column_stack([radius * np.sin(ang), radius * (1 - np.cos(ang)), ang])
+    sim = simulate_plans(np.stack([_plan(6.0), arc]), start, 4.8, SimConfig(tracker="replay"))
+    np.testing.assert_array_equal(sim.xy_m, sim.reference_xy_m)
+    np.testing.assert_allclose(sim.speed_mps[0], 6.0, atol=1e-9)
+    np.testing.assert_allclose(sim.accel_mps2[0], 0.0, atol=1e-8)
+    np.testing.assert_allclose(sim.yaw_rate_radps[1, 1:], speed / radius, rtol=1e-9)   # heading is linear in time
+    # the spec's tracker follows the same arc closely (under 0.5 m) but is not the replay
+    lqr = simulate_plans(arc[None], start, 4.8)
+    assert 0.0 < np.abs(lqr.xy_m[0] - sim.xy_m[1]).max() < 0.5
