@@ -38,6 +38,19 @@ def _polygon(xy: np.ndarray):
     return shapely.union_all(parts) if parts else shapely.Polygon()
 
 
+def _polygons(rings: list[np.ndarray]) -> list:
+    """`_polygon` of each ring; built in one vectorised call, `_polygon` only for the invalid ones."""
+    if not rings:
+        return []
+    try:
+        idx = np.repeat(np.arange(len(rings)), [len(r) for r in rings])
+        polys = shapely.polygons(shapely.linearrings(np.concatenate(rings), indices=idx))
+    except (shapely.errors.GEOSException, ValueError):
+        return [_polygon(r) for r in rings]
+    valid = shapely.is_valid(polys)
+    return [p if ok else _polygon(r) for p, ok, r in zip(polys, valid, rings)]
+
+
 def map_edge_ends(lanes) -> set[int]:
     """Ids of the lanes whose end is the edge of the mapped area rather than a road end: no
     successor, and no same-direction lateral neighbour with a successor (a merge lane that ends
@@ -79,11 +92,12 @@ class MapGeometry:
         self.col = {int(lid): i for i, lid in enumerate(self.lane_ids)}
         self.map_edge_extension_m = float(map_edge_extension_m)
         self.open_end_ids = map_edge_ends(self.lanes) if self.map_edge_extension_m > 0 else set()
-        self.polygons = [_polygon(lane.polygon_xy_m) for lane in self.lanes]
-        for i, lane in enumerate(self.lanes):
-            if lane.id in self.open_end_ids and not self.polygons[i].is_empty:
-                stub = _polygon(_end_stub(lane, self.map_edge_extension_m))
-                self.polygons[i] = shapely.union(self.polygons[i], stub)
+        self.polygons = _polygons([lane.polygon_xy_m for lane in self.lanes])
+        ends = [i for i, lane in enumerate(self.lanes) if lane.id in self.open_end_ids and not self.polygons[i].is_empty]
+        if ends:
+            stubs = _polygons([_end_stub(self.lanes[i], self.map_edge_extension_m) for i in ends])
+            for i, joined in zip(ends, shapely.union(np.array([self.polygons[i] for i in ends]), np.array(stubs))):
+                self.polygons[i] = joined
         for p in self.polygons:
             shapely.prepare(p)
         n = len(self.lanes)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from numba import njit
 
 from hybridplan.scene import LightState, MapData
 from hybridplan.scoring.agents import AgentTracks
@@ -88,16 +89,13 @@ def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: flo
         a_s, a_d, a_along, a_across, a_v, a_ok = _agents_along_route(route, tracks, (s0 - 50.0, np.inf))
     stop_s = np.array(list(stops_s) + [route.length_m], dtype=np.float64)
     stop_s = stop_s[stop_s > s0 + 0.5]
-
-    s = np.full(n_p, s0)
-    v = np.full(n_p, max(start.speed_mps, 0.0))
-    s_hist = np.empty((N_STATES, n_p))
     sqrt_ab = 2.0 * np.sqrt(idm.accel_max_mps2 * idm.decel_mps2)
     # What does not depend on the proposals' own motion is computed for all steps at once:
     # which agent may lead which proposal (valid, beyond s0 - 50 m, its box across the route
     # overlapping the proposal's band) and the arclength of its rear minus the ego's half length.
     # Agents that never may lead are dropped. Per step only "ahead of s" and the nearest remain.
-    lead = None
+    may_t = np.zeros((N_STATES, n_p, 0), dtype=np.bool_)
+    a_s_t = rear_t = v_t = np.zeros((N_STATES, 0))
     if len(tracks):
         blocks = np.abs(a_d[None] - offsets[:, None, None]) < (half_w + a_across[None] + cfg.lead_lateral_margin_m)
         may = blocks & a_ok[None]                                                  # (P, N, T)
@@ -107,38 +105,48 @@ def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: flo
             a_s_t = np.ascontiguousarray(a_s[rows].T)                                # (T, N')
             rear_t = np.ascontiguousarray((a_s[rows] - a_along[rows] - half_l).T)    # (T, N')
             v_t = np.ascontiguousarray(a_v[rows].T)                                  # (T, N')
-            lead = (may_t, a_s_t, rear_t, v_t)
-    stop_gap = float(np.min(stop_s)) - half_l if len(stop_s) else None
-    p_index = np.arange(n_p)
-    inf = np.full(n_p, np.inf)
-    zeros = np.zeros(n_p)
-    for t in range(N_STATES):
-        s_hist[t] = s
-        if t + 1 == N_STATES:
-            break
-        gap, v_lead = inf, zeros
-        if lead is not None:
-            may_t, a_s_t, rear_t, v_t = lead
-            ahead = may_t[t] & (a_s_t[t] > s[:, None])
-            g = np.where(ahead, rear_t[t] - s[:, None], np.inf)
-            j = np.argmin(g, axis=1)
-            gap = g[p_index, j]
-            v_lead = np.where(np.isfinite(gap), v_t[t, j], 0.0)
-        if stop_gap is not None:
-            g_stop = stop_gap - s
-            use = g_stop < gap
-            gap = np.where(use, g_stop, gap)
-            v_lead = np.where(use, 0.0, v_lead)
-        free = 1.0 - (v / targets) ** idm.exponent
-        s_star = idm.min_gap_m + np.maximum(0.0, v * idm.headway_s + v * (v - v_lead) / sqrt_ab)
-        finite = np.isfinite(gap)
-        inter = np.where(finite, (s_star / np.maximum(gap, 1e-2)) ** 2, 0.0) if finite.any() else 0.0
-        accel = np.minimum(np.maximum(idm.accel_max_mps2 * (free - inter), -idm.decel_mps2), idm.accel_max_mps2)
-        v = np.maximum(0.0, v + accel * dt_s)
-        s = s + v * dt_s
-    s_hist = s_hist.T
+    stop_gap = float(np.min(stop_s)) - half_l if len(stop_s) else np.inf
+    idm_consts = np.array([idm.min_gap_m, idm.headway_s, idm.accel_max_mps2, idm.decel_mps2, idm.exponent, sqrt_ab,
+                           dt_s, stop_gap])
+    s_hist = _idm_unroll(s0, max(start.speed_mps, 0.0), targets, may_t, a_s_t, rear_t, v_t, idm_consts, N_STATES)
     p, h, normal = _path_frames(route.centerline_xy_m, s_hist)
     xy = p + offsets[:, None, None] * normal
     dense = np.concatenate([xy, h[..., None]], axis=-1)
     poses = dense[:, STEPS_PER_POSE::STEPS_PER_POSE]
     return Proposals(poses, dense, offsets, targets)
+
+
+@njit(cache=True)
+def _idm_unroll(s0, v0, targets, may_t, a_s_t, rear_t, v_t, consts, n_states):
+    """Arclengths (P, n_states) of P IDM followers at 0.1 s steps.
+
+    At each step a proposal's leader is the nearest agent that may lead it and is ahead of it
+    (gap: the agent's rear minus the ego's half length minus s), or the stop (`consts[7]`, inf for
+    none) where nearer; an agent at an infinite gap is no leader.
+    """
+    min_gap, headway, a_max, decel, exponent, sqrt_ab, dt, stop_gap = consts
+    n_p = targets.shape[0]
+    n_a = a_s_t.shape[1]
+    out = np.empty((n_p, n_states))
+    for p in range(n_p):
+        s, v = s0, v0
+        for t in range(n_states):
+            out[p, t] = s
+            if t + 1 == n_states:
+                break
+            gap, v_lead = np.inf, 0.0
+            for j in range(n_a):
+                if may_t[t, p, j] and a_s_t[t, j] > s:
+                    g = rear_t[t, j] - s
+                    if g < gap:
+                        gap, v_lead = g, v_t[t, j]
+            g_stop = stop_gap - s
+            if g_stop < gap:
+                gap, v_lead = g_stop, 0.0
+            free = 1.0 - (v / targets[p]) ** exponent
+            s_star = min_gap + max(0.0, v * headway + v * (v - v_lead) / sqrt_ab)
+            inter = (s_star / max(gap, 1e-2)) ** 2 if np.isfinite(gap) else 0.0
+            accel = min(max(a_max * (free - inter), -decel), a_max)
+            v = max(0.0, v + accel * dt)
+            s = s + v * dt
+    return out

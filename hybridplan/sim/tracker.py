@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 from hybridplan.scene import wrap_angle
 
@@ -68,25 +69,33 @@ def fit_curvature_profile(heading_rad: np.ndarray, speed_mps: np.ndarray, dt_s: 
     """
     dh = wrap_angle(np.diff(heading_rad, axis=1))
     w = speed_mps * dt_s
-    n = dh.shape[1]
     lam = curvature_rate_penalty / (dt_s * dt_s)
-    d_rate = np.full(n, 2.0 * lam)
-    d_rate[0] = d_rate[-1] = lam
-    diag = w * w + d_rate[None] + 1e-9
+    return _tridiagonal_curvature(np.ascontiguousarray(w, dtype=np.float64),
+                                  np.ascontiguousarray(w * dh, dtype=np.float64), float(lam))
+
+
+@njit(cache=True)
+def _tridiagonal_curvature(w, rhs, lam):
+    """Solve (W² + λ DᵀD + 1e-9 I) κ = rhs row by row (Thomas algorithm); W = diag(w)."""
+    k_n, n = w.shape
+    kappa = np.empty((k_n, n))
+    c_prime = np.empty(n)
+    d_prime = np.empty(n)
     off = -lam
-    rhs = w * dh
-    c_prime = np.empty_like(diag)
-    d_prime = np.empty_like(diag)
-    c_prime[:, 0] = off / diag[:, 0]
-    d_prime[:, 0] = rhs[:, 0] / diag[:, 0]
-    for i in range(1, n):
-        m = diag[:, i] - off * c_prime[:, i - 1]
-        c_prime[:, i] = off / m
-        d_prime[:, i] = (rhs[:, i] - off * d_prime[:, i - 1]) / m
-    kappa = np.empty_like(diag)
-    kappa[:, -1] = d_prime[:, -1]
-    for i in range(n - 2, -1, -1):
-        kappa[:, i] = d_prime[:, i] - c_prime[:, i] * kappa[:, i + 1]
+    for k in range(k_n):
+        for i in range(n):
+            d_rate = lam if (i == 0 or i == n - 1) else 2.0 * lam
+            diag = w[k, i] * w[k, i] + d_rate + 1e-9
+            if i == 0:
+                c_prime[0] = off / diag
+                d_prime[0] = rhs[k, 0] / diag
+            else:
+                m = diag - off * c_prime[i - 1]
+                c_prime[i] = off / m
+                d_prime[i] = (rhs[k, i] - off * d_prime[i - 1]) / m
+        kappa[k, n - 1] = d_prime[n - 1]
+        for i in range(n - 2, -1, -1):
+            kappa[k, i] = d_prime[i] - c_prime[i] * kappa[k, i + 1]
     return kappa
 
 
@@ -133,127 +142,28 @@ class BatchLQR:
         self._kt1 = np.ascontiguousarray((kappa @ (w1 + j * w0)).T)
         self._kt2 = np.ascontiguousarray((kappa @ (j * w1)).T)
 
-    def _stacked_coefficients(self):
-        """Per-step (T, 3, K) coefficients so that one broadcast product evaluates three horizon sums:
-        S = alpha * SX + beta * SY = (s1, s2, skap) and T = aa * TX + ab * TY + bb * TZ = (t1, t2, tk),
-        element for element the same operations as `controls`."""
-        c = self._c
-        t_n, k = self._k0.shape
-
-        def stack(a, b, per_step):
-            out = np.empty((t_n, 3, k))
-            out[:, 0] = a
-            out[:, 1] = b
-            out[:, 2] = per_step
-            return out
-
-        h = float(self.p.horizon_steps)
-        return (stack(h, c["j1"], self._k0), stack(c["j1"], c["j2"], self._k1),
-                stack(c["p00"], c["q0"], self._kt0), stack(c["p_sym"], c["q1"], self._kt1),
-                stack(c["p11"], c["q2"], self._kt2))
-
     def rollout(self, state0: np.ndarray, vehicle, n_states: int) -> np.ndarray:
         """Closed loop of `controls` and the kinematic bicycle (`hybridplan.sim.bicycle.propagate`)
         for K vehicles: rear-axle states (6, K) = x, y, heading, speed, accel, steering at step 0
         → (n_states, 6, K).
 
-        The same arithmetic as calling `controls` then `propagate` per step, element for element
-        (so the same numbers), written with preallocated buffers and three-row stacked products
-        to cut the number of numpy calls per step (they, not the K-long arithmetic, cost the time).
+        The same arithmetic as calling `controls` then `propagate` per step, compiled (numba) as one
+        loop per vehicle: in numpy the ≈ 70 array operations per step, not the K-long arithmetic,
+        cost the time.
         """
-        p, dt, wb = self.p, self.dt, self.wheelbase
+        p, c = self.p, self._c
         h = p.horizon_steps
-        k = state0.shape[1]
-        out = np.empty((n_states, 6, k))
-        out[0] = state0
-        sx, sy, tx, ty, tz = self._stacked_coefficients()
-        ref_xy = np.stack([self._ref_x, self._ref_y], axis=1)              # (T, 2, K)
-        sin_cos = np.stack([self._sin_h, self._cos_h], axis=1)             # (T, 2, K)
-        b_lon = h * dt
-        g_lon = b_lon * p.q_longitudinal / (b_lon * b_lon * p.q_longitudinal + p.r_longitudinal)
-        dt_wb = dt / wb
-        q1, q2, q3 = p.q_lateral
-        b_steer = h * dt
-        steer_term = q3 * b_steer
-        den_const = q3 * b_steer * b_steer + p.r_lateral
-        slow_ref = (self._ref_speed <= p.stopping_speed_mps).any(axis=1)
-        a_gain = dt / (dt + vehicle.accel_time_constant_s)
-        s_gain = dt * dt / (dt + vehicle.steering_time_constant_s)
-        max_steer = vehicle.max_steering_rad
-        pi, two_pi = np.pi, 2 * np.pi
-        cs = np.empty((2, k))
-        for t in range(n_states - 1):
-            st = out[t]
-            x, y, heading, speed, acc, steering = st
-            # controls (BatchLQR.controls)
-            v_ref = self._ref_speed[t]
-            accel = g_lon * (v_ref - speed)
-            dxy = st[:2] - ref_xy[t]
-            dxy *= sin_cos[t]                               # (sin h · dx, cos h · dy)
-            lat0 = dxy[1] - dxy[0]
-            head0 = heading - self._ref_h[t]
-            head0 += pi
-            head0 %= two_pi
-            head0 -= pi
-            al = dt * speed
-            be = (dt * dt) * accel
-            aa, ab, bb = al * al, al * be, be * be
-            s_all = al * sx[t]
-            s_all += be * sy[t]
-            t_all = aa * tx[t]
-            t_all += ab * ty[t]
-            t_all += bb * tz[t]
-            s1, s2, skap = s_all
-            t1, t2, tk = t_all
-            steer_wb = steering / wb
-            c_lat = head0 * s1
-            c_lat += lat0
-            c_lat += steer_wb * t1
-            c_lat -= tk
-            c_head = steer_wb * s1
-            c_head += head0
-            c_head -= skap
-            c_head += pi
-            c_head %= two_pi
-            c_head -= pi
-            b_lat = dt_wb * t2
-            b_head = dt_wb * s2
-            q1b = b_lat if q1 == 1.0 else q1 * b_lat        # x * 1.0 == x
-            q2h = q2 * b_head
-            num = q1b * c_lat
-            num += q2h * c_head
-            if steer_term != 0.0:                           # + 0 * steering changes nothing
-                num += steer_term * steering
-            den = q1b * b_lat
-            den += q2h * b_head
-            den += den_const
-            rate = np.negative(num, out=num)
-            rate /= den
-            if slow_ref[t]:
-                stop = (v_ref <= p.stopping_speed_mps) & (speed <= p.stopping_speed_mps)
-                if stop.any():
-                    accel = np.where(stop, -p.stopping_gain * (speed - v_ref), accel)
-                    rate = np.where(stop, 0.0, rate)
-            # kinematic bicycle (bicycle.propagate); step = speed * dt == al
-            nxt = out[t + 1]
-            np.subtract(accel, acc, out=nxt[4])
-            nxt[4] *= a_gain
-            nxt[4] += acc
-            np.cos(heading, out=cs[0])
-            np.sin(heading, out=cs[1])
-            cs *= al
-            np.add(st[:2], cs, out=nxt[:2])
-            np.tan(steering, out=nxt[2])
-            nxt[2] *= al
-            nxt[2] /= wb
-            nxt[2] += heading
-            np.multiply(nxt[4], dt, out=nxt[3])
-            nxt[3] += speed
-            np.multiply(s_gain, rate, out=nxt[5])
-            nxt[5] += steering
-            np.maximum(nxt[5], -max_steer, out=nxt[5])
-            np.minimum(nxt[5], max_steer, out=nxt[5])
-        return out
+        b_lon = h * self.dt
+        consts = np.array([
+            self.dt, self.wheelbase, float(h),
+            b_lon * p.q_longitudinal / (b_lon * b_lon * p.q_longitudinal + p.r_longitudinal),
+            *p.q_lateral, p.r_lateral, p.stopping_speed_mps, p.stopping_gain,
+            self.dt / (self.dt + vehicle.accel_time_constant_s),
+            self.dt * self.dt / (self.dt + vehicle.steering_time_constant_s), vehicle.max_steering_rad,
+            c["j1"], c["j2"], c["p00"], c["p_sym"], c["p11"], c["q0"], c["q1"], c["q2"]], dtype=np.float64)
+        per_step = np.stack([self._ref_speed, self._ref_x, self._ref_y, self._ref_h, self._cos_h, self._sin_h,
+                             self._k0, self._k1, self._kt0, self._kt1, self._kt2])      # (11, T, K)
+        return _rollout_kernel(np.ascontiguousarray(state0, dtype=np.float64), per_step, consts, int(n_states))
 
     def controls(self, step: int, x_m, y_m, heading_rad, speed_mps, steering_rad) -> tuple[np.ndarray, np.ndarray]:
         """(acceleration command, steering-rate command), each (K,), for the states at `step`."""
@@ -293,3 +203,59 @@ class BatchLQR:
             accel = np.where(stop, -p.stopping_gain * (speed_mps - v_ref), accel)
             steer_rate = np.where(stop, 0.0, steer_rate)
         return accel, steer_rate
+
+
+@njit(cache=True)
+def _rollout_kernel(state0, per_step, consts, n_states):
+    """`BatchLQR.rollout`'s loop: `controls` then `bicycle.propagate`, element for element."""
+    dt, wb, h, g_lon, q1, q2, q3, r_lat, stop_speed, stop_gain, a_gain, s_gain, max_steer = consts[:13]
+    j1, j2, p00, p_sym, p11, q0, qq1, qq2 = consts[13:21]
+    pi, two_pi = np.pi, 2.0 * np.pi
+    k_n = state0.shape[1]
+    out = np.empty((n_states, 6, k_n))
+    out[0] = state0
+    b_steer = h * dt
+    den_const = q3 * b_steer * b_steer + r_lat
+    dt_wb = dt / wb
+    for k in range(k_n):
+        x, y, heading, speed, acc, steering = (state0[0, k], state0[1, k], state0[2, k], state0[3, k],
+                                               state0[4, k], state0[5, k])
+        for t in range(n_states - 1):
+            v_ref = per_step[0, t, k]
+            accel = g_lon * (v_ref - speed)
+            dx = x - per_step[1, t, k]
+            dy = y - per_step[2, t, k]
+            lat0 = per_step[4, t, k] * dy - per_step[5, t, k] * dx
+            head0 = (heading - per_step[3, t, k] + pi) % two_pi - pi
+            al = dt * speed
+            be = (dt * dt) * accel
+            aa, ab, bb = al * al, al * be, be * be
+            s1 = al * h + be * j1
+            s2 = al * j1 + be * j2
+            skap = al * per_step[6, t, k] + be * per_step[7, t, k]
+            t1 = aa * p00 + ab * p_sym + bb * p11
+            t2 = aa * q0 + ab * qq1 + bb * qq2
+            tk = aa * per_step[8, t, k] + ab * per_step[9, t, k] + bb * per_step[10, t, k]
+            steer_wb = steering / wb
+            c_lat = lat0 + head0 * s1 + steer_wb * t1 - tk
+            c_head = (head0 + steer_wb * s1 - skap + pi) % two_pi - pi
+            b_lat = dt_wb * t2
+            b_head = dt_wb * s2
+            num = q1 * b_lat * c_lat + q2 * b_head * c_head + (q3 * b_steer) * steering
+            den = q1 * b_lat * b_lat + q2 * b_head * b_head + den_const
+            rate = -num / den
+            if v_ref <= stop_speed and speed <= stop_speed:
+                accel = -stop_gain * (speed - v_ref)
+                rate = 0.0
+            acc_next = acc + a_gain * (accel - acc)
+            steer_next = min(max(steering + s_gain * rate, -max_steer), max_steer)
+            x, y, heading, speed = (x + al * np.cos(heading), y + al * np.sin(heading),
+                                    heading + al * np.tan(steering) / wb, speed + acc_next * dt)
+            acc, steering = acc_next, steer_next
+            out[t + 1, 0, k] = x
+            out[t + 1, 1, k] = y
+            out[t + 1, 2, k] = heading
+            out[t + 1, 3, k] = speed
+            out[t + 1, 4, k] = acc
+            out[t + 1, 5, k] = steering
+    return out

@@ -139,3 +139,18 @@ def test_replay_tracker_returns_the_interpolated_plan_with_its_derivatives():
     # the spec's tracker follows the same arc closely (under 0.5 m) but is not the replay
     lqr = simulate_plans(arc[None], start, 4.8)
     assert 0.0 < np.abs(lqr.xy_m[0] - sim.xy_m[1]).max() < 0.5
+
+
+def test_curvature_fit_solves_its_normal_equations():
+    """The tridiagonal solve equals the dense regularised least squares it stands for."""
+    from hybridplan.sim.tracker import fit_curvature_profile
+    rng = np.random.default_rng(5)
+    heading = np.cumsum(rng.normal(0.0, 0.05, (3, 41)), axis=1)
+    speed = rng.uniform(0.0, 12.0, (3, 40))
+    dt, penalty = 0.1, 1e-2
+    kappa = fit_curvature_profile(heading, speed, dt, penalty)
+    d = np.diff(np.eye(40), axis=0)
+    for k in range(3):
+        w = np.diag(speed[k] * dt)
+        a = w @ w + penalty / dt ** 2 * d.T @ d + 1e-9 * np.eye(40)
+        np.testing.assert_allclose(kappa[k], np.linalg.solve(a, w @ np.diff(heading[k])), rtol=1e-9, atol=1e-12)
