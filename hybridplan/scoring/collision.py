@@ -1,7 +1,7 @@
 """Ego-versus-agent collisions over time with python-fcl: NC with NAVSIM's at-fault rules, and TTC.
 
 Each ego state and each agent state is a tall FCL box (2D test: H = 100 m, all at z = 0).
-A numpy broadphase over all (candidate, step, agent) triples (bounding circles, then the
+A compiled (numba) broadphase over all (candidate, step, agent) triples (bounding circles, then the
 separating-axis test on the four box axes, padded by `SAT_MARGIN_M`: a conservative test) keeps
 the pairs that may touch; FCL's box-box narrowphase decides those, in time order, stopping at the
 first collision of each (candidate, agent) for NC and at the first counted hit of each candidate
@@ -16,6 +16,7 @@ from enum import IntEnum
 
 import fcl
 import numpy as np
+from numba import njit
 
 from hybridplan.scene import AgentType
 from hybridplan.scoring.agents import VEHICLE_LIKE, AgentTracks
@@ -173,21 +174,6 @@ def ttc_counts(inp: CollisionInputs, proj: np.ndarray, k, s, d, a, agent_step, c
     return counts & (inp.ego_speed_mps[k, s] >= cfg.min_speed_mps) & ag.valid[a, agent_step]
 
 
-def _maybe_overlapping(ego_xyh: np.ndarray, half_l: float, half_w: float, agent_xy: np.ndarray,
-                       agent_heading: np.ndarray, agent_half_l: np.ndarray, agent_half_w: np.ndarray) -> np.ndarray:
-    """Conservative broadphase on broadcast arrays: False only where the ego's own axes separate the boxes."""
-    c, sn = np.cos(ego_xyh[..., 2]), np.sin(ego_xyh[..., 2])
-    dx = agent_xy[..., 0] - ego_xyh[..., 0]
-    dy = agent_xy[..., 1] - ego_xyh[..., 1]
-    lon = c * dx + sn * dy
-    lat = c * dy - sn * dx
-    phi = agent_heading - ego_xyh[..., 2]
-    ca, sa = np.abs(np.cos(phi)), np.abs(np.sin(phi))
-    ext_lon = agent_half_l * ca + agent_half_w * sa
-    ext_lat = agent_half_l * sa + agent_half_w * ca
-    return (np.abs(lon) <= half_l + ext_lon) & (np.abs(lat) <= half_w + ext_lat)
-
-
 def overlapping_at_t0(inp: CollisionInputs, collide) -> np.ndarray:
     """(N,) agents whose box overlaps the ego box at t = 0 (same for every candidate)."""
     n = len(inp.agents)
@@ -217,35 +203,73 @@ def _groups(sorted_keys: np.ndarray):
 
 
 class _Boxes:
-    """Agent boxes of one check, laid out for the broadphase: positions (T, N), reach², axes."""
+    """Agent boxes of one check, laid out for the broadphase: poses (T, N), half extents, reach²."""
 
     def __init__(self, inp: CollisionInputs, ag: AgentTracks):
         self.ax_t = np.ascontiguousarray(ag.xy_m[..., 0].T)
         self.ay_t = np.ascontiguousarray(ag.xy_m[..., 1].T)
+        self.ah_t = np.ascontiguousarray(ag.heading_rad.T)
         self.valid_t = np.ascontiguousarray(ag.valid.T)
-        self.hl, self.hw = inp.ego_length_m / 2, inp.ego_width_m / 2
-        self.a_hl, self.a_hw = ag.length_m / 2, ag.width_m / 2
+        self.hl, self.hw = float(inp.ego_length_m / 2), float(inp.ego_width_m / 2)
+        self.a_hl = np.ascontiguousarray(ag.length_m / 2, dtype=np.float64)
+        self.a_hw = np.ascontiguousarray(ag.width_m / 2, dtype=np.float64)
         self.reach2 = (np.hypot(self.hl, self.hw) + np.hypot(self.a_hl, self.a_hw)) ** 2      # (N,)
-        self.ag = ag
-        self.ego_cos = np.cos(inp.ego_xyh[..., 2])
-        self.ego_sin = np.sin(inp.ego_xyh[..., 2])
 
-    def sat(self, ego_xyh: np.ndarray, ec: np.ndarray, es: np.ndarray, a: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """False where one of the four box axes separates ego box i from agent a[i] at step t[i] by more
-        than `SAT_MARGIN_M` (conservative: True for every pair that touches)."""
-        ag = self.ag
-        h = ag.heading_rad[a, t]
-        ac, as_ = np.cos(h), np.sin(h)
-        dx = ag.xy_m[a, t, 0] - ego_xyh[:, 0]
-        dy = ag.xy_m[a, t, 1] - ego_xyh[:, 1]
-        cphi = np.abs(ac * ec + as_ * es)               # |cos(agent heading - ego heading)|
-        sphi = np.abs(as_ * ec - ac * es)
-        ahl, ahw = self.a_hl[a], self.a_hw[a]
-        hl, hw, m = self.hl, self.hw, SAT_MARGIN_M
-        return ((np.abs(ec * dx + es * dy) <= hl + ahl * cphi + ahw * sphi + m)
-                & (np.abs(ec * dy - es * dx) <= hw + ahl * sphi + ahw * cphi + m)
-                & (np.abs(ac * dx + as_ * dy) <= ahl + hl * cphi + hw * sphi + m)
-                & (np.abs(ac * dy - as_ * dx) <= ahw + hl * sphi + hw * cphi + m))
+
+@njit(cache=True, inline="always")
+def _may_touch(ex, ey, eh, ax, ay, ah, hl, hw, ahl, ahw, reach2, margin):
+    """Bounding circles, then the separating-axis test on the four box axes padded by `margin`:
+    False only for boxes clearly apart."""
+    dx, dy = ax - ex, ay - ey
+    if dx * dx + dy * dy >= reach2:
+        return False
+    ec, es, ac, as_ = np.cos(eh), np.sin(eh), np.cos(ah), np.sin(ah)
+    cphi = abs(ac * ec + as_ * es)                  # |cos(agent heading - ego heading)|
+    sphi = abs(as_ * ec - ac * es)
+    return (abs(ec * dx + es * dy) <= hl + ahl * cphi + ahw * sphi + margin
+            and abs(ec * dy - es * dx) <= hw + ahl * sphi + ahw * cphi + margin
+            and abs(ac * dx + as_ * dy) <= ahl + hl * cphi + hw * sphi + margin
+            and abs(ac * dy - as_ * dx) <= ahw + hl * sphi + hw * cphi + margin)
+
+
+@njit(cache=True)
+def _nc_candidate_pairs(ego_xyh, hl, hw, ax_t, ay_t, ah_t, a_hl, a_hw, reach2, valid_t, margin):
+    """(k, t, a) of every candidate box and valid agent box that may touch, ordered by k, a, t."""
+    k_n, t_n, n = ego_xyh.shape[0], ego_xyh.shape[1], ax_t.shape[1]
+    out = []
+    for k in range(k_n):
+        for a in range(n):
+            for t in range(t_n):
+                if valid_t[t, a] and _may_touch(ego_xyh[k, t, 0], ego_xyh[k, t, 1], ego_xyh[k, t, 2], ax_t[t, a],
+                                                ay_t[t, a], ah_t[t, a], hl, hw, a_hl[a], a_hw[a], reach2[a], margin):
+                    out.append((k, t, a))
+    arr = np.empty((len(out), 3), dtype=np.int64)
+    for i in range(len(out)):
+        arr[i, 0], arr[i, 1], arr[i, 2] = out[i]
+    return arr[:, 0], arr[:, 1], arr[:, 2]
+
+
+@njit(cache=True)
+def _ttc_candidate_pairs(proj, steps, moving, hl, hw, ax_t, ay_t, ah_t, a_hl, a_hw, reach2, valid_t, margin):
+    """(k, s, d, a) of every moving projected box (K, S, D) and valid agent box at step steps[s, d] that may
+    touch, ordered by k, s, d, a."""
+    k_n, s_n, d_n, n = proj.shape[0], proj.shape[1], proj.shape[2], ax_t.shape[1]
+    out = []
+    for k in range(k_n):
+        for s in range(s_n):
+            if not moving[k, s]:
+                continue
+            for d in range(d_n):
+                t = steps[s, d]
+                for a in range(n):
+                    if valid_t[t, a] and _may_touch(proj[k, s, d, 0], proj[k, s, d, 1], proj[k, s, d, 2], ax_t[t, a],
+                                                    ay_t[t, a], ah_t[t, a], hl, hw, a_hl[a], a_hw[a], reach2[a],
+                                                    margin):
+                        out.append((k, s, d, a))
+    arr = np.empty((len(out), 4), dtype=np.int64)
+    for i in range(len(out)):
+        arr[i, 0], arr[i, 1], arr[i, 2], arr[i, 3] = out[i]
+    return arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3]
 
 
 class FclCollisionChecker:
@@ -274,9 +298,9 @@ class FclCollisionChecker:
     def check(self, inp: CollisionInputs, agent_objects: list | None = None, with_ttc: bool = True) -> CollisionResult:
         """NC and TTC of K candidates; with `with_ttc` False, TTC is left at 1 (not checked).
 
-        Broadphase, all in numpy: agents out of reach of every candidate are dropped; then bounding
-        circles over all (candidate, step, agent) triples; then the separating-axis test on the
-        four box axes, padded by `SAT_MARGIN_M` so that it only drops pairs that are clearly apart.
+        Broadphase: agents out of reach of every candidate are dropped (numpy); then, compiled, bounding
+        circles over all (candidate, step, agent) triples and the separating-axis test on the four
+        box axes, padded by `SAT_MARGIN_M` so that it only drops pairs that are clearly apart.
         FCL decides every remaining pair, in time order, until the first collision of each
         (candidate, agent) for NC and the first counted hit of each candidate for TTC.
         """
@@ -325,18 +349,10 @@ class FclCollisionChecker:
         """(K, N) first step at which FCL finds candidate k's box overlapping agent a's, -1 if never."""
         k_n, n = inp.ego_xyh.shape[0], len(ag)
         first = np.full((k_n, n), -1, dtype=np.int64)
-        ex, ey = inp.ego_xyh[..., 0], inp.ego_xyh[..., 1]                 # (K, T)
-        dx = box.ax_t[None] - ex[..., None]                                  # (K, T, N)
-        dy = box.ay_t[None] - ey[..., None]
-        near = (dx * dx + dy * dy < box.reach2) & box.valid_t[None]
-        d2 = dx * dx + dy * dy
-        kk, tt, aa = np.nonzero((d2 < box.reach2) & box.valid_t[None])
+        kk, tt, aa = _nc_candidate_pairs(np.ascontiguousarray(inp.ego_xyh), box.hl, box.hw, box.ax_t, box.ay_t,
+                                         box.ah_t, box.a_hl, box.a_hw, box.reach2, box.valid_t, SAT_MARGIN_M)
         if not len(kk):
             return first
-        keep = box.sat(inp.ego_xyh[kk, tt], box.ego_cos[kk, tt], box.ego_sin[kk, tt], aa, tt)
-        kk, tt, aa = kk[keep], tt[keep], aa[keep]
-        order = np.lexsort((tt, aa, kk))
-        kk, tt, aa = kk[order], tt[order], aa[order]
         for i0, i1 in _groups(kk * n + aa):
             k, a = int(kk[i0]), int(aa[i0])
             for i in range(i0, i1):
@@ -352,32 +368,13 @@ class FclCollisionChecker:
         proj = ttc_projections(inp, self.ttc_cfg, self.dt)                  # (K, S, D, 3)
         steps = np.arange(proj.shape[1])[:, None] + ttc_deltas(self.ttc_cfg, self.dt)[None]   # (S, D)
         moving = inp.ego_speed_mps[:, :proj.shape[1]] >= self.ttc_cfg.min_speed_mps            # (K, S)
-        dx = box.ax_t[steps][None] - proj[..., 0, None]                    # (K, S, D, N)
-        dy = box.ay_t[steps][None] - proj[..., 1, None]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        near = (dx < box.reach2) & box.valid_t[steps][None]
-        near &= moving[:, :, None, None]
-        kk, ss, dd, aa = np.unravel_index(np.flatnonzero(near), near.shape)
+        kk, ss, dd, aa = _ttc_candidate_pairs(proj, steps, moving, box.hl, box.hw, box.ax_t, box.ay_t, box.ah_t,
+                                              box.a_hl, box.a_hw, box.reach2, box.valid_t, SAT_MARGIN_M)
         if not len(kk):
             return
         st = steps[ss, dd]
-        p = proj[kk, ss, dd]
-        dx = box.ax_t[st, aa] - p[:, 0]
-        dy = box.ay_t[st, aa] - p[:, 1]
-        keep = (dx * dx + dy * dy < box.reach2[aa]) & box.valid_t[st, aa]
-        kk, ss, dd, aa = kk[keep], ss[keep], dd[keep], aa[keep]
-        if not len(kk):
-            return
-        st = steps[ss, dd]
-        p = proj[kk, ss, dd]
-        keep = box.sat(p, np.cos(p[:, 2]), np.sin(p[:, 2]), aa, st)
-        kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
         keep = ttc_counts(inp, proj, kk, ss, dd, aa, st, self.ttc_cfg, self.cfg.behind_angle_deg, ag)
         kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
-        order = np.lexsort((aa, dd, ss, kk))
-        kk, ss, dd, aa, st = kk[order], ss[order], dd[order], aa[order], st[order]
         for i0, i1 in _groups(kk):
             k = int(kk[i0])
             for i in range(i0, i1):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from numba import njit
 
 from hybridplan.lanegraph import LaneIndex
 from hybridplan.scene import LightState, MapData, Route
@@ -228,52 +229,60 @@ class RouteGeometry:
         return np.vstack([line, line[-1] + geom.map_edge_extension_m * d / np.hypot(*d)])
 
     def project(self, xy_m: np.ndarray) -> np.ndarray:
-        """Arclength along the centerline of the closest point to each point (..., 2)."""
-        pts = shapely.points(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
-        return shapely.line_locate_point(self.line, pts).reshape(np.shape(xy_m)[:-1])
+        """Arclength along the centerline of the closest point to each point (..., 2)
+        (`shapely.line_locate_point`)."""
+        return self._locate(xy_m)[0]
 
     def distance(self, xy_m: np.ndarray) -> np.ndarray:
-        """Unsigned distance (...,) of points (..., 2) from the centerline.
+        """Unsigned distance (...,) of points (..., 2) from the centerline (`shapely.distance`)."""
+        return self._locate(xy_m)[1]
 
-        GEOS' point-to-segment formula (`Distance::pointToSegment`) evaluated in numpy over the
-        centerline segments whose bounding box comes within `DISTANCE_REACH_M` of the points'
-        bounding box, minimum over segments; points farther than that from every such segment
-        (none in practice) are measured by shapely against the whole line. Same numbers as
-        `shapely.distance(self.line, points)`.
-        """
+    def _locate(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         shape = np.shape(xy_m)[:-1]
-        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
-        if not len(pts):
-            return np.zeros(shape)
-        a, b = self.centerline_xy_m[:-1], self.centerline_xy_m[1:]
-        lo, hi = pts.min(0) - DISTANCE_REACH_M, pts.max(0) + DISTANCE_REACH_M
-        seg = np.flatnonzero((np.minimum(a[:, 0], b[:, 0]) <= hi[0]) & (np.maximum(a[:, 0], b[:, 0]) >= lo[0])
-                             & (np.minimum(a[:, 1], b[:, 1]) <= hi[1]) & (np.maximum(a[:, 1], b[:, 1]) >= lo[1]))
-        if not len(seg) or len(seg) * len(pts) > 2_000_000 or not np.all(np.isfinite(pts)):
-            return shapely.distance(self.line, shapely.points(pts)).reshape(shape)
-        ax, ay = a[seg, 0], a[seg, 1]
-        bx, by = b[seg, 0], b[seg, 1]
-        ux, uy = bx - ax, by - ay
-        len2 = ux * ux + uy * uy                                # > 0: repeated points are dropped above
-        px, py = pts[:, :1], pts[:, 1:]
-        dax, day = px - ax, py - ay                             # (P, S)
-        r = (dax * ux + day * uy) / len2
-        before, after = r <= 0.0, r >= 1.0
-        dbx, dby = px - bx, py - by
-        end2 = np.where(before, dax * dax + day * day, dbx * dbx + dby * dby)
-        # (A.y - p.y) ux - (A.x - p.x) uy, as GEOS writes it
-        inner = np.abs((-day) * ux - (-dax) * uy) / len2 * np.sqrt(len2)
-        dist = np.where(before | after, np.sqrt(end2), inner)
-        out = dist.min(axis=1)
-        far = out > DISTANCE_REACH_M
-        if far.any():
-            out[far] = shapely.distance(self.line, shapely.points(pts[far]))
-        return out.reshape(shape)
+        pts = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+        if not np.all(np.isfinite(pts)):
+            geoms = shapely.points(pts)
+            return (shapely.line_locate_point(self.line, geoms).reshape(shape),
+                    shapely.distance(self.line, geoms).reshape(shape))
+        s, d = _locate_on_polyline(self.centerline_xy_m, pts)
+        return s.reshape(shape), d.reshape(shape)
 
 
-DISTANCE_REACH_M = 10.0
-"""Centerline segments farther than this from the points' bounding box cannot be the nearest
-one of a point that has a nearer segment within this distance (see `RouteGeometry.distance`)."""
+@njit(cache=True)
+def _locate_on_polyline(line, pts):
+    """(arclength, distance) of each point's closest point on a polyline without repeated points.
+
+    GEOS' own definitions, operation for operation: `Distance::pointToSegment` for the distance,
+    the first segment of least distance, and the projection factor clipped to the segment for the
+    arclength (`LengthIndexOfPoint`), so the numbers equal shapely's `line_locate_point` and
+    `distance` (tested).
+    """
+    n_pts = pts.shape[0]
+    meas = np.empty(n_pts)
+    dist = np.empty(n_pts)
+    for i in range(n_pts):
+        px, py = pts[i, 0], pts[i, 1]
+        best, best_m, start = np.inf, 0.0, 0.0
+        for j in range(line.shape[0] - 1):
+            ax, ay, bx, by = line[j, 0], line[j, 1], line[j + 1, 0], line[j + 1, 1]
+            ux, uy = bx - ax, by - ay
+            len2 = ux * ux + uy * uy
+            dax, day = px - ax, py - ay
+            r = (dax * ux + day * uy) / len2
+            if r <= 0.0:
+                d = np.sqrt(dax * dax + day * day)
+            elif r >= 1.0:
+                d = np.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
+            else:
+                d = np.abs((-day) * ux - (-dax) * uy) / len2 * np.sqrt(len2)
+            seg_len = np.sqrt(len2)
+            if d < best:
+                best = d
+                best_m = start if r <= 0.0 else (start + r * seg_len if r <= 1.0 else start + seg_len)
+            start += seg_len
+        meas[i] = best_m
+        dist[i] = best
+    return meas, dist
 
 
 @dataclass(frozen=True)

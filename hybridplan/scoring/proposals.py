@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 from numba import njit
 
 from hybridplan.scene import LightState, MapData
@@ -50,8 +49,7 @@ def _path_frames(line: np.ndarray, s: np.ndarray):
 def _agents_along_route(route: RouteGeometry, tracks: AgentTracks, s_range: tuple[float, float]):
     """Arclength, signed lateral offset, half extents along/across the route, and speed along it, (N, T)."""
     line = route.centerline_xy_m
-    xy = tracks.xy_m.reshape(-1, 2)
-    s = shapely.line_locate_point(route.line, shapely.points(xy)).reshape(tracks.xy_m.shape[:2])
+    s = route.project(tracks.xy_m)
     p, h, normal = _path_frames(line, s)
     d = np.sum((tracks.xy_m - p) * normal, axis=-1)
     phi = tracks.heading_rad - h

@@ -71,7 +71,7 @@ def test_nc_without_ttc_equals_nc_with_ttc(real_scenes):
         np.testing.assert_array_equal(a.ttc_step, oracle.check(inp).ttc_step)
 
 
-def test_route_distance_equals_shapely(real_scenes):
+def test_route_distance_and_projection_equal_shapely(real_scenes):
     rng = np.random.default_rng(4)
     scorer = EPDMScorer(mode="rank")
     for scene in _scenes(real_scenes, 30):
@@ -82,6 +82,7 @@ def test_route_distance_equals_shapely(real_scenes):
         pts = np.concatenate([table.states.xy_m.reshape(-1, 2), line, 0.5 * (line[1:] + line[:-1]),
                               rng.normal(0.0, 40.0, (300, 2)), [[1e3, -2e3]]])
         np.testing.assert_array_equal(route.distance(pts), shapely.distance(route.line, shapely.points(pts)))
+        np.testing.assert_array_equal(route.project(pts), shapely.line_locate_point(route.line, shapely.points(pts)))
 
 
 def test_lane_keeping_equals_the_counter_loop():
