@@ -99,11 +99,11 @@ class MapGeometry:
             stubs = _polygons([_end_stub(self.lanes[i], self.map_edge_extension_m) for i in ends])
             for i, joined in zip(ends, shapely.union(np.array([self.polygons[i] for i in ends]), np.array(stubs))):
                 self.polygons[i] = joined
-        for p in self.polygons:
-            shapely.prepare(p)
         n = len(self.lanes)
-        self.bounds = (np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf)
-                                 for p in self.polygons], dtype=np.float64).reshape(n, 4))
+        geoms = np.array(self.polygons, dtype=object).reshape(n)
+        shapely.prepare(geoms)
+        bounds = shapely.bounds(geoms).reshape(n, 4)
+        self.bounds = np.where(np.isnan(bounds), np.array([np.inf, np.inf, -np.inf, -np.inf]), bounds)
         # a lane, its predecessors and successors count as one lane for MULTIPLE_LANES
         nb = np.eye(n, dtype=np.float32)
         for i, lane in enumerate(self.lanes):
