@@ -132,3 +132,33 @@ def test_batched_comfort_equals_solvers_comfort():
         single = comfort_series(xy[k], h[k], 0.1)
         for name, values in single.items():
             np.testing.assert_allclose(batch[name][k], values, atol=1e-9)
+
+
+def test_idm_proposals_follow_the_idm_law():
+    """On an empty road the only leader is the route's end: the fastest centred proposal equals a plain
+    scalar IDM toward it; behind a stopped car every centred proposal stops short of it by the
+    minimum gap, and no proposal accelerates beyond a_max."""
+    from hybridplan.data.synthetic import stopped_car
+    rank = EPDMScorer(mode="rank")
+    idm = rank.config.reference.idm
+    free = straight_road(speed_mps=12.0).observation()
+    ctx = rank.context(free)
+    props = ctx.proposals
+    k = int(np.argmax(np.where(props.lateral_offset_m == 0.0, props.target_speed_mps, -1.0)))
+    s, v, target = float(ctx.route.project(np.zeros((1, 2)))[0]), 12.0, float(props.target_speed_mps[k])
+    stop = ctx.route.length_m - free.ego.length_m / 2
+    expected = [s]
+    for _ in range(40):
+        s_star = idm.min_gap_m + max(0.0, v * idm.headway_s + v * v / (2 * np.sqrt(idm.accel_max_mps2 * idm.decel_mps2)))
+        accel = idm.accel_max_mps2 * (1 - (v / target) ** idm.exponent - (s_star / (stop - s)) ** 2)
+        v = max(0.0, v + min(max(accel, -idm.decel_mps2), idm.accel_max_mps2) * 0.1)
+        s += v * 0.1
+        expected.append(s)
+    np.testing.assert_allclose(ctx.route.project(props.dense_xyh[k, :, :2]), expected, atol=1e-9)
+    scene = stopped_car(distance_m=30.0, speed_mps=10.0)
+    props = rank.context(scene.observation()).proposals
+    car_rear_x = 30.0 - 4.5 / 2                           # AgentSpec's default length is 4.5 m
+    front = props.dense_xyh[props.lateral_offset_m == 0.0, :, 0] + scene.ego.length_m / 2
+    assert np.all(front <= car_rear_x - idm.min_gap_m + 1e-6)
+    speed = np.diff(props.dense_xyh[..., 0], axis=1) / 0.1
+    assert np.all(np.diff(speed, axis=1) / 0.1 <= idm.accel_max_mps2 + 1e-6)
