@@ -8,8 +8,8 @@ Times, per scene:
   for a re-check), in eval mode and in rank mode (on `scene.observation()`, as the planner calls it);
 - the collision stage alone, FCL versus the oracle, on identical inputs (the decisions must agree).
 Also the fraction of recorded human futures with NC = DAC = 1 (on the 200 scenes, and on the
-whole test split with --human-split, by data origin, tracked by the
-spec's LQR and replayed untracked). The last line printed is one JSON object.
+whole test split with --human-split: by data origin, tracked by the spec's LQR and replayed
+untracked, and over the futures whose recorded lateral acceleration stays within the HC bound). The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/bench_scorer.py [--cache /tmp/cache] [--scenes 200] [--human-split]
 """
@@ -58,6 +58,14 @@ def candidates(scene, rng) -> np.ndarray:
         p[:, 2] += rng.normal(0.0, 0.03)
         out.append(p)
     return np.stack(out)
+
+
+def recorded_lateral_accel(scene) -> float:
+    """Largest lateral acceleration of the recorded future between its 0.5 s poses (speed × yaw rate)."""
+    ego = scene.ego
+    poses = np.vstack([[*ego.history_xy_m[-1], ego.history_heading_rad[-1]], scene.truth.ego_future_xyh])
+    speed = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) / 0.5
+    return float(np.max(np.abs(np.diff(np.unwrap(poses[:, 2])) / 0.5 * speed)))
 
 
 def timed(fn, *args):
@@ -123,11 +131,13 @@ def main() -> None:
         replay = EPDMScorer(scorer.config.model_copy(update={"sim": sim}), mode="eval", cache_size=1)
         for r in cache.split("test"):
             scene = cache.scene(r)
-            pair = tuple(float(t.nc[0] == 1 and t.dac[0] == 1) for t in (scorer.score_human(scene),
-                                                                         replay.score_human(scene)))
-            by_origin.setdefault(r.stem.split("-")[0], []).append(pair)
+            row = tuple(float(t.nc[0] == 1 and t.dac[0] == 1) for t in (scorer.score_human(scene),
+                                                                        replay.score_human(scene)))
+            plausible = recorded_lateral_accel(scene) <= scorer.config.history_comfort.lat_accel_mps2
+            by_origin.setdefault(r.stem.split("-")[0], []).append(row + (float(plausible),))
         every = np.array([p for v in by_origin.values() for p in v])
         split_fraction, replay_fraction, split_n = float(every[:, 0].mean()), float(every[:, 1].mean()), len(every)
+        plaus = every[every[:, 2] == 1]
 
     med = {k: float(np.median(v)) for k, v in (("fcl", t_fcl), ("oracle", t_oracle), ("col_fcl", t_col_fcl),
                                                 ("col_oracle", t_col_oracle), ("warm", t_warm), ("rank", t_rank),
@@ -152,6 +162,8 @@ def main() -> None:
             v = np.array(v)
             print(f"{name:24s} {len(v):8d} {v[:, 0].mean():8.3f} {v[:, 1].mean():9.3f}")
         print(f"{'all':24s} {split_n:8d} {split_fraction:8.3f} {replay_fraction:9.3f}")
+        print(f"{'all, plausible futures':24s} {len(plaus):8d} {plaus[:, 0].mean():8.3f} {plaus[:, 1].mean():9.3f}"
+              "   (recorded lateral acceleration within the HC bound)")
     result = {
         "fcl_ms_per_scene": round(med["fcl"], 3),
         "shapely_ms_per_scene": round(med["oracle"], 3),
@@ -166,6 +178,10 @@ def main() -> None:
         "human_nc_dac_ok_fraction": round(float(split_fraction if split_fraction is not None else np.mean(human_ok)), 4),
         "human_nc_dac_ok_fraction_bench_scenes": round(float(np.mean(human_ok)), 4),
         "human_nc_dac_ok_fraction_replayed": round(replay_fraction, 4) if split_fraction is not None else None,
+        "human_nc_dac_ok_fraction_plausible": (round(float(plaus[:, 0].mean()), 4)
+                                               if split_fraction is not None else None),
+        "human_nc_dac_ok_fraction_plausible_replayed": (round(float(plaus[:, 1].mean()), 4)
+                                                        if split_fraction is not None else None),
         "human_nc_dac_ok_fraction_by_origin": {k: round(float(np.mean([p[0] for p in v])), 4)
                                                for k, v in sorted(by_origin.items())} or None,
         "scenes": len(scenes),
