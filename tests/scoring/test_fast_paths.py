@@ -114,3 +114,35 @@ def test_history_operator_equals_cubic_spline():
     ref_h = CubicSpline(t, heading, bc_type=((2, 0.0), (1, 0.07)))(tq)
     np.testing.assert_allclose(xy, ref_xy, rtol=0, atol=1e-9)
     np.testing.assert_allclose(h, ref_h, rtol=0, atol=1e-12)
+
+
+def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
+    """The compiled point-in-lane test is shapely's `contains` (a point on an edge is outside), and
+    the tolerance test is `dwithin`, on simulated boxes, random points, and points on the lane edges."""
+    from hybridplan.scoring.geometry import box_corners
+    rng = np.random.default_rng(8)
+    scorer = EPDMScorer(mode="eval")
+    tested = on_edges = 0
+    for scene in _scenes(real_scenes, 30):
+        ctx = scorer.context(scene)
+        geom = ctx.geom
+        if not geom.lanes:
+            continue
+        states = scorer._simulate(ctx, _plans(scene, rng))
+        corners = box_corners(states.xy_m, states.heading_rad, scene.ego.length_m, scene.ego.width_m)
+        edge_pts = np.vstack([np.vstack([lane.left_xy_m, lane.right_xy_m,
+                                         0.5 * (lane.left_xy_m[1:] + lane.left_xy_m[:-1])]) for lane in geom.lanes])
+        pts = np.vstack([corners.reshape(-1, 2), states.xy_m.reshape(-1, 2), edge_pts,
+                         rng.normal(0.0, 30.0, (500, 2))])
+        member = geom.membership(pts)
+        for j, poly in enumerate(geom.polygons):
+            np.testing.assert_array_equal(member[:, j], shapely.contains_xy(poly, pts[:, 0], pts[:, 1]),
+                                          err_msg=f"{scene.scene_id} lane {geom.lanes[j].id}")
+        for tol in (0.05, 0.5):
+            plain = np.zeros(len(pts), dtype=bool)
+            for poly in geom.polygons:
+                plain |= shapely.dwithin(poly, shapely.points(pts), tol)
+            np.testing.assert_array_equal(geom.near_any_lane(pts, tol), plain, err_msg=scene.scene_id)
+        tested += len(pts)
+        on_edges += int((shapely.distance(shapely.union_all(geom.polygons).boundary, shapely.points(edge_pts)) == 0).sum())
+    assert tested > 50_000 and on_edges > 1_000
