@@ -307,32 +307,29 @@ class EPDMScorer:
 
     def _multiplicative(self, ctx: SceneContext, states: SimulatedStates) -> np.ndarray:
         """NC·DAC·DDC·TLC of simulated rows (what the EP normaliser needs; no TTC, LK, HC)."""
-        corners, flags = self._flags(ctx, states)
-        dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
-        ddc = self._ddc(states.xy_m, flags)
-        tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
-        inp = self._collision_inputs(ctx, states, flags)
-        if isinstance(self.checker, FclCollisionChecker):
-            nc = self.checker.check(inp, ctx.agent_objects, with_ttc=False).nc
-        else:
-            nc = self.checker.check(inp).nc
-        return nc * dac * ddc * tlc
+        _, col, dac, ddc, tlc = self._gates(ctx, states, with_ttc=False)
+        return col.nc * dac * ddc * tlc
 
     def _flags(self, ctx: SceneContext, states: SimulatedStates):
         corners = box_corners(states.xy_m, states.heading_rad, ctx.ego_length_m, ctx.ego_width_m)
         flags = area_flags(ctx.geom, ctx.route, corners, states.xy_m, self.config.area.drivable_tolerance_m)
         return corners, flags
 
-    def _evaluate(self, ctx: SceneContext, states: SimulatedStates) -> _Rows:
+    def _gates(self, ctx: SceneContext, states: SimulatedStates, with_ttc: bool = True):
+        """Area flags, collisions, and DAC, DDC, TLC of simulated rows (TTC only `with_ttc`)."""
         corners, flags = self._flags(ctx, states)
         dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
         ddc = self._ddc(states.xy_m, flags)
         tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
         inp = self._collision_inputs(ctx, states, flags)
         if isinstance(self.checker, FclCollisionChecker):
-            col = self.checker.check(inp, ctx.agent_objects)
+            col = self.checker.check(inp, ctx.agent_objects, with_ttc=with_ttc)
         else:
             col = self.checker.check(inp)
+        return flags, col, dac, ddc, tlc
+
+    def _evaluate(self, ctx: SceneContext, states: SimulatedStates) -> _Rows:
+        flags, col, dac, ddc, tlc = self._gates(ctx, states)
         progress = self._progress(ctx, states)
         lk = self._lane_keeping(ctx.route.distance(states.xy_m), flags.in_intersection)
         hc = self._history_comfort(ctx, states)
