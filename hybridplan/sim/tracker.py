@@ -7,6 +7,8 @@ squares (as NAVSIM's batch tracker does); each step then runs
   steering rate held constant, solved in closed form from cumulative sums (no per-step loops
   over the horizon), or
 - a proportional stopping controller when both the speed and the reference are slow.
+The closed loop (`BatchLQR.rollout`) is compiled with numba; `BatchLQR.controls` is its readable
+per-step definition (a test checks one against the other number for number).
 """
 
 from __future__ import annotations
