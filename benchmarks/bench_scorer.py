@@ -25,6 +25,7 @@ import numpy as np
 
 from hybridplan.config import default_data_dir
 from hybridplan.scoring import EPDMScorer
+from hybridplan.scoring.audit import HumanAudit
 from hybridplan.scoring.oracle import ShapelyCollisionChecker
 
 CANDIDATES = 20
@@ -58,14 +59,6 @@ def candidates(scene, rng) -> np.ndarray:
         p[:, 2] += rng.normal(0.0, 0.03)
         out.append(p)
     return np.stack(out)
-
-
-def recorded_lateral_accel(scene) -> float:
-    """Largest lateral acceleration of the recorded future between its 0.5 s poses (speed × yaw rate)."""
-    ego = scene.ego
-    poses = np.vstack([[*ego.history_xy_m[-1], ego.history_heading_rad[-1]], scene.truth.ego_future_xyh])
-    speed = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) / 0.5
-    return float(np.max(np.abs(np.diff(np.unwrap(poses[:, 2])) / 0.5 * speed)))
 
 
 def timed(fn, *args):
@@ -124,18 +117,13 @@ def main() -> None:
         human_ok.append(table.nc[0] == 1 and table.dac[0] == 1)
 
     split_fraction = None
-    by_origin: dict[str, list[tuple[float, float]]] = {}
+    by_origin: dict[str, list[tuple[bool, bool, bool]]] = {}
     if args.human_split and cache is not None:
-        scorer = EPDMScorer(mode="eval", cache_size=1)
-        sim = scorer.config.sim.model_copy(update={"tracker": "replay"})
-        replay = EPDMScorer(scorer.config.model_copy(update={"sim": sim}), mode="eval", cache_size=1)
+        audit = HumanAudit(fcl_scorer.config)
         for r in cache.split("test"):
-            scene = cache.scene(r)
-            row = tuple(float(t.nc[0] == 1 and t.dac[0] == 1) for t in (scorer.score_human(scene),
-                                                                        replay.score_human(scene)))
-            plausible = recorded_lateral_accel(scene) <= scorer.config.history_comfort.lat_accel_mps2
-            by_origin.setdefault(r.stem.split("-")[0], []).append(row + (float(plausible),))
-        every = np.array([p for v in by_origin.values() for p in v])
+            c = audit.check(cache.scene(r))
+            by_origin.setdefault(r.stem.split("-")[0], []).append((c.tracked_ok, c.replayed_ok, c.plausible))
+        every = np.array([p for v in by_origin.values() for p in v], dtype=float)
         split_fraction, replay_fraction, split_n = float(every[:, 0].mean()), float(every[:, 1].mean()), len(every)
         plaus = every[every[:, 2] == 1]
 
@@ -159,7 +147,7 @@ def main() -> None:
     if by_origin:
         print(f"{'test split, by origin':24s} {'samples':>8s} {'tracked':>8s} {'replayed':>9s}")
         for name, v in sorted(by_origin.items()):
-            v = np.array(v)
+            v = np.array(v, dtype=float)
             print(f"{name:24s} {len(v):8d} {v[:, 0].mean():8.3f} {v[:, 1].mean():9.3f}")
         print(f"{'all':24s} {split_n:8d} {split_fraction:8.3f} {replay_fraction:9.3f}")
         print(f"{'all, plausible futures':24s} {len(plaus):8d} {plaus[:, 0].mean():8.3f} {plaus[:, 1].mean():9.3f}"

@@ -1,9 +1,8 @@
 """Where recorded human futures fail NC or DAC on the test split, and why: plots and counts.
 
-Each human future is scored twice in eval mode: tracked by the spec's LQR (`sim.tracker: lqr`) and
-replayed untracked (`sim.tracker: replay`). A sample that fails only when tracked is a tracking
-failure; one that fails replayed too is a map or box failure (the recorded poses themselves leave
-the lanes or touch an agent). Prints counts by data origin and cause, and writes one figure per cause
+Each human future is scored tracked by the spec's LQR and replayed untracked
+(`hybridplan.scoring.audit.HumanAudit`): a sample that fails only when tracked is a tracking
+failure, one that fails replayed too a map or box failure. Prints counts by data origin and cause, and writes one figure per cause
 with up to four examples from different maps (the ego box drawn at the first failing state).
 
     .venv/bin/python scripts/plot_human_failures.py --cache /tmp/cache [--out docs/figures]
@@ -19,7 +18,7 @@ import numpy as np
 from matplotlib.patches import Polygon as MplPolygon
 
 from hybridplan.data.cache import SceneCache
-from hybridplan.scoring import EPDMScorer
+from hybridplan.scoring.audit import HumanAudit
 from hybridplan.scoring.geometry import box_corners
 from hybridplan.viz import auto_view, draw_scene, save_figure
 
@@ -51,20 +50,19 @@ def main() -> None:
     ap.add_argument("--out", default="docs/figures")
     args = ap.parse_args()
     cache = SceneCache(args.cache)
-    tracked_scorer = EPDMScorer(mode="eval", cache_size=1)
-    sim = tracked_scorer.config.sim.model_copy(update={"tracker": "replay"})
-    replay_scorer = EPDMScorer(tracked_scorer.config.model_copy(update={"sim": sim}), mode="eval", cache_size=1)
+    audit = HumanAudit()
     counts: Counter = Counter()
     examples: dict[str, list] = {"tracking": [], "map_or_box": []}
     rows = cache.split(args.split)
     for row in rows:
         scene = cache.scene(row)
-        tracked, replayed = tracked_scorer.score_human(scene), replay_scorer.score_human(scene)
+        check = audit.check(scene)
+        tracked, replayed = check.tracked, check.replayed
         origin = row.stem.split("-")[0]
         counts[(origin, "samples")] += 1
-        if tracked.nc[0] * tracked.dac[0] == 1:
+        if check.tracked_ok:
             continue
-        cause = "tracking" if replayed.nc[0] * replayed.dac[0] == 1 else "map_or_box"
+        cause = "tracking" if check.replayed_ok else "map_or_box"
         counts[(origin, cause)] += 1
         seen = {e[0].map_name for e in examples[cause]}
         if len(examples[cause]) < 4 and row.map_name not in seen:

@@ -48,3 +48,17 @@ def test_driving_past_a_merge_lane_end_leaves_the_road():
     assert _scorer(100.0).score(scene, plan).dac[0] == 0.0
     short = constant_speed_plan(5.0)[None]                # stops short of it: on the road
     assert _scorer(100.0).score(scene, short).dac[0] == 1.0
+
+
+def test_human_audit_on_a_curve_of_known_lateral_acceleration():
+    from hybridplan.data.synthetic import curve
+    from hybridplan.scoring.audit import HumanAudit, recorded_lateral_accel
+    # the synthetic poses take the heading of the polyline segment they lie on (90° in 59 segments),
+    # so a 0.5 s heading step is off by up to one segment: 0.027 rad × 10 m/s / 0.5 s = 0.53 m/s²
+    scene = curve(radius_m=60.0, speed_mps=10.0)
+    assert abs(recorded_lateral_accel(scene) - 10.0 ** 2 / 60.0) < 0.55        # v² / R = 1.67 m/s²
+    check = HumanAudit().check(scene)
+    assert check.plausible and check.tracked_ok and check.replayed_ok
+    # 8.3 m/s², beyond the HC bound: the spec's tracker runs wide off the lane, the replay stays on it
+    tight = HumanAudit().check(curve(radius_m=12.0, speed_mps=10.0))
+    assert not tight.plausible and not tight.tracked_ok and tight.replayed_ok

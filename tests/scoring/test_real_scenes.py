@@ -55,12 +55,12 @@ def test_human_futures_mostly_collision_free_and_on_road(scorer, real_scenes):
 
 
 def test_replayed_human_futures_stay_on_the_road(scorer, real_scenes):
-    from hybridplan.scoring import EPDMScorer
-    replay = EPDMScorer(scorer.config.model_copy(update={"sim": scorer.config.sim.model_copy(
-        update={"tracker": "replay"})}))
-    tables = [replay.score_human(s) for s in real_scenes[::3]]
-    np.testing.assert_allclose(tables[0].states.xy_m[0], tables[0].states.reference_xy_m[0])
-    ok = [float(t.nc[0] == 1 and t.dac[0] == 1) for t in tables]
+    from hybridplan.scoring.audit import HumanAudit
+    audit = HumanAudit(scorer.config)
+    checks = [audit.check(s) for s in real_scenes[::3]]
+    first = checks[0].replayed.states
+    np.testing.assert_allclose(first.xy_m[0], first.reference_xy_m[0])
+    ok = [float(c.replayed_ok) for c in checks]
     assert np.mean(ok) >= HUMAN_REPLAYED_NC_DAC_MIN, np.mean(ok)
 
 
