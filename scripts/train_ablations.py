@@ -12,36 +12,22 @@ overridden, and writes OUT/heads_<name>.pt (without optimizer state) and its CSV
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hybridplan.config import default_data_dir  # noqa: E402
-from hybridplan.data.cache import build_cache  # noqa: E402
 from hybridplan.model import train  # noqa: E402
 from hybridplan.model.checkpoint import export_run  # noqa: E402
+from train_checkpoints import parse_training_args  # noqa: E402  (this script's folder is on sys.path)
 
 VARIANTS = {"bev": "[bev]", "bev_objects": "[bev, objects]", "bev_objects_map": "[bev, objects, map]"}
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", help="dataset cache folder (built under RUNS/cache when absent)")
-    p.add_argument("--runs", default=str(ROOT / "runs"))
-    p.add_argument("--out", default=str(ROOT / "checkpoints" / "ablation"))
-    p.add_argument("--only", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
-    p.add_argument("--epochs", type=int)
-    p.add_argument("--max-samples", type=int)
-    args = p.parse_args(argv)
-    runs, out = Path(args.runs), Path(args.out)
-    data = Path(args.data) if args.data else runs / "cache"
-    if not (data / "summary.json").is_file():
-        build_cache(default_data_dir(), data)
-    extra = (["--epochs", str(args.epochs)] if args.epochs else []) + \
-            (["--max-samples", str(args.max_samples)] if args.max_samples else [])
+    args, runs, out, data, extra = parse_training_args(argv, __doc__.splitlines()[0],
+                                                       ROOT / "checkpoints" / "ablation", list(VARIANTS))
     out.mkdir(parents=True, exist_ok=True)
     for name in args.only:
         run = runs / f"heads_{name}"

@@ -36,12 +36,14 @@ def ship(run_dir: Path, out: Path, name: str) -> None:
     (out / f"{name}.yaml").write_text(yaml.safe_dump(json.loads(ck["config_json"]), sort_keys=False))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_training_args(argv, description: str, default_out: Path, variants: list[str]):
+    """The arguments both training scripts take: (args, runs dir, out dir, dataset cache, extra `train` args).
+    The cache is built from the shared data under RUNS/cache when --data is not given."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--data", help="dataset cache folder (built under RUNS/cache when absent)")
     p.add_argument("--runs", default=str(ROOT / "runs"))
-    p.add_argument("--out", default=str(ROOT / "checkpoints"))
-    p.add_argument("--only", nargs="+", choices=VARIANTS + ("ego_mlp",), default=list(VARIANTS) + ["ego_mlp"])
+    p.add_argument("--out", default=str(default_out))
+    p.add_argument("--only", nargs="+", choices=variants, default=list(variants))
     p.add_argument("--epochs", type=int)
     p.add_argument("--max-samples", type=int)
     args = p.parse_args(argv)
@@ -54,6 +56,12 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--epochs", str(args.epochs)]
     if args.max_samples:
         extra += ["--max-samples", str(args.max_samples)]
+    return args, runs, out, data, extra
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, runs, out, data, extra = parse_training_args(argv, __doc__.splitlines()[0], ROOT / "checkpoints",
+                                                       [*VARIANTS, "ego_mlp"])
     for name in args.only:
         if name == "ego_mlp":
             from hybridplan.model import ego_mlp
