@@ -7,7 +7,6 @@ culprit and exit with status 2, without a traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

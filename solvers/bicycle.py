@@ -65,7 +65,7 @@ class BicycleRefiner:
     """Tracks a reference with a kinematic bicycle (CasADi Opti + IPOPT), built once."""
 
     def __init__(self, config: RefinerConfig | None = None):
-        self.config = cfg = config or RefinerConfig()
+        self.config = config or RefinerConfig()
         self._solver = self._build()
         self._last_controls: np.ndarray | None = None
 

@@ -127,7 +127,6 @@ def _run_chunk(rows: list[SampleRow]) -> list[dict]:
 
 
 def _run_chunk_ray(job: EvalJob, rows: list[SampleRow]) -> list[dict]:
-    global _WORKER
     if _WORKER is None:
         _init_worker(job)
     return _run_chunk(rows)

@@ -219,7 +219,6 @@ class EPDMScorer:
         if plans.ndim != 3 or plans.shape[1:] != (len(FUTURE_TIMES_S), 3):
             raise ValueError(f"trajectories: expected shape (K, 8, 3), got {np.shape(trajectories)}")
         ctx = self.context(scene)
-        k = len(plans)
         valid = np.all(np.isfinite(plans), axis=(1, 2)) & np.all(np.abs(np.nan_to_num(plans)) < MAX_ABS_COORD_M,
                                                                   axis=(1, 2))
         safe = np.where(valid[:, None, None], plans, ctx.proposals.poses_xyh[:1])

@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 from hybridplan.config import StrictModel
-from hybridplan.scene import DT_S, HISTORY_TIMES_S, EgoState, wrap_angle
+from hybridplan.scene import DT_S, HISTORY_TIMES_S, EgoState
 from hybridplan.sim.bicycle import VehicleParams
 from hybridplan.sim.tracker import BatchLQR, LQRParams
 

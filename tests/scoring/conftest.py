@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from hybridplan.config import default_data_dir

@@ -6,7 +6,7 @@ import pytest
 from hybridplan.data.synthetic import (LANE_WIDTH_M, AgentSpec, junction_crossing, oncoming_lane, red_light,
                                        stopped_car, straight_road)
 from hybridplan.scene import LightState
-from hybridplan.scoring import EPDMScorer, apply_human_filter
+from hybridplan.scoring import apply_human_filter
 from hybridplan.scoring.collision import CollisionType
 
 from scoring_helpers import braking_plan, constant_speed_plan
