@@ -158,7 +158,13 @@ class EgoState:
 
 @dataclass(frozen=True)
 class Agents:
-    """Surrounding agents at t0: one row per agent, boxes centred at `xy_m`."""
+    """Surrounding agents at t0: one row per agent, boxes centred at `xy_m`.
+
+    `history_xy_m` / `history_heading_rad` are the observed box centres and headings at
+    `HISTORY_TIMES_S` (index -1 is t0, equal to `xy_m` / `heading_rad`); `history_valid` is False
+    where the agent was not yet observed (the arrays then repeat the earliest observed value).
+    Left out, the history is the t0 state alone (valid only at t0).
+    """
 
     id: np.ndarray
     type: np.ndarray
@@ -167,6 +173,9 @@ class Agents:
     length_m: np.ndarray
     width_m: np.ndarray
     velocity_mps: np.ndarray
+    history_xy_m: np.ndarray | None = None
+    history_heading_rad: np.ndarray | None = None
+    history_valid: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(np.atleast_1d(self.id))
@@ -182,6 +191,21 @@ class Agents:
                 _positive(f"Agents.{name}", arr)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "velocity_mps", _array("Agents.velocity_mps", self.velocity_mps, (n, 2)))
+        h = len(HISTORY_TIMES_S)
+        given = [v is not None for v in (self.history_xy_m, self.history_heading_rad, self.history_valid)]
+        if any(given) and not all(given):
+            raise SceneValidationError("Agents.history_*: give history_xy_m, history_heading_rad and history_valid "
+                                       "together, or none of them")
+        if not any(given):
+            hist_xy = np.repeat(self.xy_m[:, None], h, axis=1)
+            hist_h = np.repeat(self.heading_rad[:, None], h, axis=1)
+            hist_ok = np.zeros((n, h), bool)
+            hist_ok[:, -1] = True
+        else:
+            hist_xy, hist_h, hist_ok = self.history_xy_m, self.history_heading_rad, self.history_valid
+        object.__setattr__(self, "history_xy_m", _array("Agents.history_xy_m", hist_xy, (n, h, 2)))
+        object.__setattr__(self, "history_heading_rad", _array("Agents.history_heading_rad", hist_h, (n, h)))
+        object.__setattr__(self, "history_valid", _array("Agents.history_valid", hist_ok, (n, h), dtype=bool))
 
     def __len__(self) -> int:
         return len(self.id)
@@ -193,7 +217,16 @@ class Agents:
 
     def subset(self, mask: np.ndarray) -> "Agents":
         return Agents(self.id[mask], self.type[mask], self.xy_m[mask], self.heading_rad[mask],
-                      self.length_m[mask], self.width_m[mask], self.velocity_mps[mask])
+                      self.length_m[mask], self.width_m[mask], self.velocity_mps[mask],
+                      self.history_xy_m[mask], self.history_heading_rad[mask], self.history_valid[mask])
+
+    def concat(self, other: "Agents") -> "Agents":
+        """Rows of `self` followed by the rows of `other`."""
+        return Agents(*(np.concatenate([getattr(self, f), getattr(other, f)]) for f in _AGENT_FIELDS))
+
+
+_AGENT_FIELDS = ("id", "type", "xy_m", "heading_rad", "length_m", "width_m", "velocity_mps", "history_xy_m",
+                 "history_heading_rad", "history_valid")
 
 
 @dataclass(frozen=True)
@@ -250,14 +283,22 @@ class MapPolyline:
 
 @dataclass(frozen=True)
 class TrafficLight:
-    """A light controlling `lane_id`, with its stop line (2 points) at the lane's entry."""
+    """A light governing lane `lane_id`: its state at t0 and its stop line (2 points) on that lane.
+
+    One row per governed lane, so one physical light (`light_id`) that governs three lanes is
+    three rows. A lane governed without a stop line in the source gets its entry edge as the line.
+    The planner sees `state` at t0 only; the states over the horizon are `GroundTruth.light_states`.
+    """
 
     lane_id: int
     state: LightState
     stop_line_xy_m: np.ndarray
+    light_id: int = -1
 
     def __post_init__(self):
         object.__setattr__(self, "state", LightState(self.state))
+        object.__setattr__(self, "lane_id", int(self.lane_id))
+        object.__setattr__(self, "light_id", int(self.light_id))
         object.__setattr__(self, "stop_line_xy_m",
                            _array(f"TrafficLight[{self.lane_id}].stop_line_xy_m", self.stop_line_xy_m, (2, 2)))
 
@@ -329,11 +370,16 @@ class Route:
 
 @dataclass(frozen=True)
 class AgentFutures:
-    """Recorded agent states at 0.1 s for t = 0..4 s, rows aligned with `Scene.agents`.
+    """Recorded agent states at 0.1 s for t = 0..4 s, rows aligned with an `Agents` table.
 
-    `valid` is False where the agent is not recorded (it left the scene); other arrays hold
-    the last valid value there so geometry stays finite.
+    `valid` is False where the agent is not recorded (it has left the scene, or has not yet
+    appeared); other arrays hold the nearest valid value there so geometry stays finite.
     """
+
+    @classmethod
+    def empty(cls) -> "AgentFutures":
+        t = AGENT_FUTURE_STEPS
+        return cls(np.zeros((0, t, 2)), np.zeros((0, t)), np.zeros((0, t, 2)), np.zeros((0, t), bool))
 
     xy_m: np.ndarray
     heading_rad: np.ndarray
@@ -351,15 +397,39 @@ class AgentFutures:
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """What only evaluation and training may read."""
+    """What only evaluation and training may read.
+
+    `agent_futures` rows follow `Scene.agents`. `other_agents` / `other_futures` are the recorded
+    objects the planner does not see at t0 (beyond the observation radius, or appearing after
+    t0) that are present at some step of the horizon: NAVSIM scores against every object of the
+    horizon. `other_agents` holds each one's box at its first recorded step of the horizon.
+    `light_states` (L, 41) are the `LightState` codes of `Scene.map.traffic_lights` (rows
+    aligned) at t = 0 .. 4 s in 0.1 s steps; an empty array means the t0 states hold throughout.
+    """
 
     ego_future_xyh: np.ndarray
     agent_futures: AgentFutures
     route: Route
+    other_agents: Agents | None = None
+    other_futures: AgentFutures | None = None
+    light_states: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "ego_future_xyh",
                            _array("GroundTruth.ego_future_xyh", self.ego_future_xyh, (len(FUTURE_TIMES_S), 3)))
+        if (self.other_agents is None) != (self.other_futures is None):
+            raise SceneValidationError("GroundTruth.other_agents / other_futures: give both or neither")
+        if self.other_agents is None:
+            object.__setattr__(self, "other_agents", Agents.empty())
+            object.__setattr__(self, "other_futures", AgentFutures.empty())
+        if len(self.other_futures.valid) != len(self.other_agents):
+            raise SceneValidationError(f"GroundTruth.other_futures: {len(self.other_futures.valid)} rows for "
+                                       f"{len(self.other_agents)} other agents")
+        states = np.zeros((0, AGENT_FUTURE_STEPS), np.int64) if self.light_states is None else self.light_states
+        states = _array("GroundTruth.light_states", states, (-1, AGENT_FUTURE_STEPS), dtype=np.int64)
+        if states.size and (states.min() < 0 or states.max() >= len(LightState)):
+            raise SceneValidationError(f"GroundTruth.light_states: values must be LightState codes 0..{len(LightState) - 1}")
+        object.__setattr__(self, "light_states", states)
 
 
 @dataclass(frozen=True)
@@ -384,10 +454,33 @@ class Scene:
         if self.truth is not None and len(self.truth.agent_futures.valid) != len(self.agents):
             raise SceneValidationError(
                 f"Scene.truth.agent_futures: {len(self.truth.agent_futures.valid)} rows for {len(self.agents)} agents")
+        if self.truth is not None and len(self.truth.light_states) not in (0, len(self.map.traffic_lights)):
+            raise SceneValidationError(f"Scene.truth.light_states: {len(self.truth.light_states)} rows for "
+                                       f"{len(self.map.traffic_lights)} traffic lights")
 
     def observation(self) -> "Scene":
         """The scene as a planner may see it: ground truth removed."""
         return replace(self, truth=None)
+
+    def recorded_agents(self) -> tuple[Agents, AgentFutures]:
+        """Every recorded object of the horizon (observed agents, then the truth's other agents) and
+        their futures, rows aligned: what evaluation scores against."""
+        truth = self.require_truth()
+        if not len(truth.other_agents):
+            return self.agents, truth.agent_futures
+        a, b = truth.agent_futures, truth.other_futures
+        futures = AgentFutures(*(np.concatenate([getattr(a, f), getattr(b, f)])
+                                 for f in ("xy_m", "heading_rad", "velocity_mps", "valid")))
+        return self.agents.concat(truth.other_agents), futures
+
+    def light_states_at(self, steps: np.ndarray) -> np.ndarray:
+        """(L, len(steps)) light states at 0.1 s steps after t0: the truth where the scene has it,
+        else the t0 states held."""
+        steps = np.asarray(steps, dtype=np.int64)
+        held = np.array([int(tl.state) for tl in self.map.traffic_lights], dtype=np.int64)
+        if self.truth is not None and len(self.truth.light_states):
+            return self.truth.light_states[:, np.clip(steps, 0, AGENT_FUTURE_STEPS - 1)]
+        return np.repeat(held[:, None], len(steps), axis=1)
 
     def require_truth(self) -> GroundTruth:
         if self.truth is None:
