@@ -6,4 +6,5 @@ features:
 network: {d_model: 16, num_heads: 2, bev_channels: [8, 8, 16], decoder_layers: 1, ffn_mult: 2}
 anchors: {num_static: 4, dynamic_heads: [bev, objects, map, command], kmeans_seed: 0}
 diffusion: {denoising_steps: 2}
+subscores: {vocabulary: 8}
 train: {epochs: 1, batch_size: 8, lr: 3.0e-3, warmup_steps: 0, seed: 0, feature_workers: 1, threads: 1}

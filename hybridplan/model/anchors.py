@@ -1,4 +1,10 @@
-"""Static anchors (k-means of human futures), trajectory normalisation and heading from points."""
+"""Static anchors (k-means of human futures in the residual space of `basis`) and their normalisation.
+
+A static anchor is a residual `a` (4, 2) from constant velocity (`hybridplan.model.basis`), so the
+same vocabulary adapts to every t0 speed: at speed v0 anchor k is `v0·t·e_x + Q a_k`. On the
+val split 16 residual anchors cover the human futures with a min-over-anchors ADE of 1.02 m,
+against 1.69 m for 16 k-means centres of the absolute trajectories.
+"""
 
 from __future__ import annotations
 
@@ -6,54 +12,39 @@ import numpy as np
 import torch
 from sklearn.cluster import KMeans
 
-from hybridplan.model.config import NormConfig
+from hybridplan.model.basis import residual_coefficients
 
 
-def headings_from_points(xy_m: np.ndarray, min_step_m: float = 0.2) -> np.ndarray:
-    """Heading (rad) at each pose of (..., 8, 2) trajectories from the ego origin, from point differences.
-
-    Each heading is the direction of the step that ends at that pose; steps shorter than
-    `min_step_m` (a standing vehicle) keep the previous heading, starting from 0 (ego heading).
-    """
-    xy = np.asarray(xy_m, dtype=np.float64)
-    prev = np.concatenate([np.zeros_like(xy[..., :1, :]), xy[..., :-1, :]], axis=-2)
-    d = xy - prev
-    raw = np.arctan2(d[..., 1], d[..., 0])
-    moving = np.linalg.norm(d, axis=-1) >= min_step_m
-    out = np.zeros(raw.shape)
-    last = np.zeros(raw.shape[:-1])
-    for i in range(raw.shape[-1]):
-        last = np.where(moving[..., i], raw[..., i], last)
-        out[..., i] = last
-    return out
+def kmeans_static_anchors(future_xyh: np.ndarray, speed_mps: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """k-means (scikit-learn, fixed seed) of the residual coefficients of human futures
+    (N, 8, ≥2) at t0 speeds (N,) → anchors (k, 4, 2), sorted by their final residual x, then y."""
+    coeffs = residual_coefficients(np.asarray(future_xyh)[..., :2], speed_mps)
+    flat = coeffs.reshape(len(coeffs), -1)
+    if len(flat) < k:
+        raise ValueError(f"k-means needs at least {k} trajectories, got {len(flat)}")
+    centres = KMeans(n_clusters=k, random_state=seed, n_init=10).fit(flat).cluster_centers_.reshape(k, -1, 2)
+    order = np.lexsort((centres[:, 0, 1], centres[:, 0, 0]))
+    return centres[order].astype(np.float32)
 
 
-def kmeans_static_anchors(future_xyh: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
-    """k-means (scikit-learn, fixed seed) over the x, y of human futures (N, 8, 3) → anchors (k, 8, 3).
-
-    Clusters are sorted by their final x, then y, so the order does not depend on the solver.
-    """
-    xy = np.asarray(future_xyh, dtype=np.float64)[..., :2].reshape(len(future_xyh), -1)
-    if len(xy) < k:
-        raise ValueError(f"k-means needs at least {k} trajectories, got {len(xy)}")
-    km = KMeans(n_clusters=k, random_state=seed, n_init=10).fit(xy)
-    centres = km.cluster_centers_.reshape(k, -1, 2)
-    order = np.lexsort((centres[:, -1, 1], centres[:, -1, 0]))
-    centres = centres[order]
-    return np.concatenate([centres, headings_from_points(centres)[..., None]], axis=-1).astype(np.float32)
+def coefficient_scale(future_xyh: np.ndarray, speed_mps: np.ndarray, anchors: np.ndarray, quantile: float,
+                      margin: float) -> np.ndarray:
+    """Half-ranges (4, 2) that map residual coefficients to about [-1, 1] for the diffusion: the
+    `quantile` of |a| over the human futures, raised to cover every static anchor, times `margin`."""
+    coeffs = np.abs(residual_coefficients(np.asarray(future_xyh)[..., :2], speed_mps))
+    scale = np.maximum(np.quantile(coeffs, quantile, axis=0), np.abs(anchors).max(axis=0))
+    return (np.maximum(scale, 1e-2) * margin).astype(np.float32)
 
 
-class TrajectoryNorm:
-    """Maps ego-frame x, y (m) to [-1, 1] with the fixed ranges of `NormConfig`, and back."""
+class CoefficientNorm(torch.nn.Module):
+    """Residual coefficients (m) ↔ the diffusion's normalised space (per-dimension half-ranges)."""
 
-    def __init__(self, config: NormConfig):
-        lo = torch.tensor([config.x_range_m[0], config.y_range_m[0]], dtype=torch.float32)
-        hi = torch.tensor([config.x_range_m[1], config.y_range_m[1]], dtype=torch.float32)
-        self.centre = (hi + lo) / 2
-        self.half = (hi - lo) / 2
+    def __init__(self, scale: torch.Tensor):
+        super().__init__()
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32).clone())
 
-    def normalise(self, xy_m: torch.Tensor) -> torch.Tensor:
-        return (xy_m - self.centre.to(xy_m)) / self.half.to(xy_m)
+    def normalise(self, coeffs: torch.Tensor) -> torch.Tensor:
+        return coeffs / self.scale
 
-    def denormalise(self, xy_n: torch.Tensor) -> torch.Tensor:
-        return xy_n * self.half.to(xy_n) + self.centre.to(xy_n)
+    def denormalise(self, coeffs_n: torch.Tensor) -> torch.Tensor:
+        return coeffs_n * self.scale

@@ -15,7 +15,8 @@ from typing import Any
 import torch
 
 FORMAT = "hybridplan-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSIONS = {"anchdrive": 2, "ego_mlp": 1}
+"""Format version per model kind; AnchDrive 2 holds residual-basis anchors (`model/basis.py`)."""
 
 
 class CheckpointError(ValueError):
@@ -26,7 +27,7 @@ def save_checkpoint(path: str | Path, kind: str, config: dict, state_dict: dict[
                     **extra: Any) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind,
+    payload = {"format": FORMAT, "format_version": FORMAT_VERSIONS[kind], "kind": kind,
                "config_json": json.dumps(config, sort_keys=True),
                "state_dict": {k: v.detach().cpu() for k, v in state_dict.items()}, **extra}
     tmp = path.with_suffix(path.suffix + ".tmp")
@@ -46,11 +47,14 @@ def load_checkpoint(path: str | Path, kind: str) -> dict:
         raise CheckpointError(f"{path}: not a readable checkpoint ({first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a hybridplan checkpoint")
-    if data.get("format_version") != FORMAT_VERSION:
+    stored = data.get("kind")
+    if stored in FORMAT_VERSIONS and stored != kind:
+        raise CheckpointError(f"{path}: holds a {stored!r} model, expected {kind!r}")
+    if data.get("format_version") != FORMAT_VERSIONS[kind]:
         raise CheckpointError(f"{path}: checkpoint format version {data.get('format_version')}, "
-                              f"this code reads {FORMAT_VERSION}")
-    if data.get("kind") != kind:
-        raise CheckpointError(f"{path}: holds a {data.get('kind')!r} model, expected {kind!r}")
+                              f"this code reads {FORMAT_VERSIONS[kind]} (retrain or use a matching release)")
+    if stored != kind:
+        raise CheckpointError(f"{path}: holds a {stored!r} model, expected {kind!r}")
     try:
         data["config"] = json.loads(data["config_json"])
     except (KeyError, TypeError, json.JSONDecodeError) as exc:
@@ -70,10 +74,11 @@ def load_state(path: str | Path, module: torch.nn.Module, state_dict: dict) -> N
 
 
 def export_run(run_dir: str | Path, out_checkpoint: str | Path) -> Path:
-    """Copy a training run's checkpoint without optimizer state to `out_checkpoint`, with its CSV log
-    beside it as `<stem>_train_log.csv`; returns the written checkpoint path."""
+    """Copy a training run's best checkpoint (`best.pt`, else the last) without optimizer state to
+    `out_checkpoint`, with its CSV log beside it as `<stem>_train_log.csv`; returns the written path."""
     run_dir, out_checkpoint = Path(run_dir), Path(out_checkpoint)
-    ck = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)
+    source = run_dir / "best.pt" if (run_dir / "best.pt").is_file() else run_dir / "checkpoint.pt"
+    ck = torch.load(source, map_location="cpu", weights_only=True)
     ck.pop("optimizer", None)
     out_checkpoint.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ck, out_checkpoint)

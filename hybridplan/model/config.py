@@ -46,18 +46,12 @@ class FeatureConfig(StrictModel):
 
 
 class NormConfig(StrictModel):
-    """Fixed ranges that map trajectory x, y (ego frame, m) to [-1, 1] for the diffusion."""
+    """How the diffusion's normalisation of residual coefficients (`model/anchors.py`) is chosen from
+    the training split: per dimension the `coverage_quantile` of |a| over the human futures, raised
+    to cover every static anchor, times `margin`. Stored in the checkpoint."""
 
-    x_range_m: tuple[float, float] = (-2.0, 82.0)
-    y_range_m: tuple[float, float] = (-32.0, 32.0)
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        for name in ("x_range_m", "y_range_m"):
-            lo, hi = getattr(self, name)
-            if not hi > lo:
-                raise ValueError(f"{name}: upper bound must exceed lower bound, got {(lo, hi)}")
-        return self
+    coverage_quantile: float = Field(0.999, gt=0.5, le=1.0)
+    margin: float = Field(1.1, ge=1.0, le=3.0)
 
 
 class NetworkConfig(StrictModel):
@@ -67,7 +61,8 @@ class NetworkConfig(StrictModel):
     """CNN widths at strides 2, 4 and 8; the BEV feature map is (d_model, size/8, size/8)."""
     decoder_layers: int = Field(2, ge=1, le=6)
     ffn_mult: int = Field(2, ge=1, le=8)
-    dropout: float = Field(0.0, ge=0, lt=1)
+    dropout: float = Field(0.1, ge=0, lt=1)
+    """Dropout on attention weights and feed-forward outputs (training only)."""
 
     @model_validator(mode="after")
     def _heads_divide(self):
@@ -98,28 +93,58 @@ class DiffusionConfig(StrictModel):
     beta_end: float = Field(0.02, gt=0)
     train_max_t: int = Field(50, ge=1)
     """Training noises the anchors at t uniform in [0, train_max_t)."""
-    inference_t: int = Field(8, ge=1)
-    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to 0."""
+    inference_t: int = Field(8, ge=0)
+    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to the clean end."""
     denoising_steps: int = Field(2, ge=1, le=5)
 
     @model_validator(mode="after")
     def _within(self):
         if self.train_max_t > self.train_timesteps or self.inference_t >= self.train_timesteps:
             raise ValueError("train_max_t and inference_t must lie within train_timesteps")
-        if self.denoising_steps > self.inference_t:
-            raise ValueError(f"denoising_steps {self.denoising_steps} exceeds inference_t {self.inference_t}")
+        if self.denoising_steps > max(1, self.inference_t + 1):
+            raise ValueError(f"denoising_steps {self.denoising_steps} do not fit below inference_t {self.inference_t}")
         return self
 
 
 class LossConfig(StrictModel):
     score: Literal["ce", "focal"] = "ce"
     """Mode score loss: softmax cross-entropy over the modes or sigmoid focal (γ 2, α 0.25)."""
+    positive: Literal["anchor", "static", "prediction"] = "anchor"
+    """The positive mode: the hybrid anchor closest to the human future, the closest static anchor
+    (DiffusionDrive), or the mode whose refined output is closest."""
     score_weight: float = Field(1.0, ge=0)
     traj_weight: float = Field(1.0, ge=0)
-    heading_weight: float = Field(1.0, ge=0)
     dynamic_wta_weight: float = Field(1.0, ge=0)
     dynamic_all_weight: float = Field(0.1, ge=0)
     """Small L1 term on every dynamic head, so no head is left untrained by winner-takes-all."""
+    forecast_weight: float = Field(0.5, ge=0)
+    """Agent forecasts: winner-takes-all L1 over modes plus cross-entropy on the winning mode."""
+    subscore_weight: float = Field(1.0, ge=0)
+    """Learned sub-scores: binary cross-entropy against the cached eval-mode scorer targets."""
+
+
+class ForecastConfig(StrictModel):
+    """Agent forecasts on the sparse branch: object tokens attend to each other, the map and the BEV."""
+
+    enabled: bool = True
+    modes: int = Field(6, ge=1, le=16)
+    layers: int = Field(1, ge=1, le=4)
+
+
+class SubScoreConfig(StrictModel):
+    """Learned EPDMS sub-scores (NC, DAC, DDC, TLC, EP, TTC, LK, HC) of any candidate trajectory."""
+
+    enabled: bool = True
+    vocabulary: int = Field(64, ge=1, le=1024)
+    """Residual k-means trajectories scored per training sample (beside the PDM proposals and the human)."""
+
+
+class SelectionConfig(StrictModel):
+    """How the model's own top mode is chosen: `imitation` (the mode score alone) or `learned`
+    (log mode score × `imitation_weight` + log of the EPDMS formula over the learned sub-scores)."""
+
+    rule: Literal["imitation", "learned"] = "learned"
+    imitation_weight: float = Field(0.1, ge=0)
 
 
 class TrainConfig(StrictModel):
@@ -137,6 +162,11 @@ class TrainConfig(StrictModel):
     num_workers: int = Field(0, ge=0)
     feature_workers: int = Field(2, ge=1)
     threads: int | None = Field(None, ge=1)
+    mirror_prob: float = Field(0.5, ge=0, le=1)
+    """Probability that a training sample is mirrored left-right (y → -y, LEFT ↔ RIGHT command)."""
+    patience: int | None = Field(3, ge=1)
+    """Early stopping: stop after this many validations without a better `val_ade_m`; the exported
+    checkpoint is the best one (None: train every epoch, keep the best)."""
 
 
 class ModelConfig(StrictModel):
@@ -147,4 +177,7 @@ class ModelConfig(StrictModel):
     anchors: AnchorConfig = Field(default_factory=AnchorConfig)
     diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
     loss: LossConfig = Field(default_factory=LossConfig)
+    forecast: ForecastConfig = Field(default_factory=ForecastConfig)
+    subscores: SubScoreConfig = Field(default_factory=SubScoreConfig)
+    selection: SelectionConfig = Field(default_factory=SelectionConfig)
     train: TrainConfig = Field(default_factory=TrainConfig)

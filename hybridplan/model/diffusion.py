@@ -17,7 +17,7 @@ class DDIMScheduler:
         self.train_timesteps = train_timesteps
         self.alphas_cumprod = torch.cumprod(1.0 - betas, dim=0).float()
 
-    def _abar(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
+    def alpha_bar(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
         """ᾱ_t broadcast to `like`; t < 0 means the clean end of the chain (ᾱ = 1)."""
         t = torch.as_tensor(t, device=self.alphas_cumprod.device).long()
         a = torch.where(t >= 0, self.alphas_cumprod[t.clamp(min=0)], torch.ones((), dtype=torch.float32))
@@ -26,7 +26,7 @@ class DDIMScheduler:
 
     def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor | int) -> torch.Tensor:
         """Forward process: x_t = sqrt(ᾱ_t) x0 + sqrt(1 - ᾱ_t) ε (t per batch row or scalar)."""
-        a = self._abar(t, x0)
+        a = self.alpha_bar(t, x0)
         return a.sqrt() * x0 + (1 - a).sqrt() * noise
 
     def inference_timesteps(self, start_t: int, steps: int) -> list[int]:
@@ -43,6 +43,6 @@ class DDIMScheduler:
         """
         if t_prev >= t:
             raise ValueError(f"t_prev {t_prev} must be below t {t}")
-        a_t, a_prev = self._abar(t, x_t), self._abar(t_prev, x_t)
+        a_t, a_prev = self.alpha_bar(t, x_t), self.alpha_bar(t_prev, x_t)
         eps = (x_t - a_t.sqrt() * x0_pred) / (1 - a_t).sqrt()
         return a_prev.sqrt() * x0_pred + (1 - a_prev).sqrt() * eps

@@ -24,7 +24,6 @@ from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_s
 from hybridplan.model.config import FeatureConfig
 from hybridplan.model.features import EGO_DIM, FeatureExtractor, ego_vector
 from hybridplan.model.metrics import constant_velocity_plan, plan_metrics
-from hybridplan.model.network import pose_l1
 from hybridplan.scene import Scene
 
 OUTPUT_SCALE_M = 10.0
@@ -156,7 +155,7 @@ def train_ego_mlp(cache_dir: str | Path, out: str | Path, config: EgoMLPConfig) 
         for i in range(max(1, n // config.batch_size)):
             idx = perm[i * config.batch_size:(i + 1) * config.batch_size]
             pred = net(train["ego"][idx], train["command"][idx])
-            loss = pose_l1(pred, train["future_xyh"][idx].float(), 1.0).mean()
+            loss = (pred - train["future_xyh"][idx].float()).abs().sum(-1).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -8,15 +8,19 @@ import torch
 from torch import nn
 
 from hybridplan.model.config import FeatureConfig, NetworkConfig
-from hybridplan.model.features import EGO_DIM, NUM_POLYLINE_TYPES, OBJECT_DIM, RASTER_CHANNELS
+from hybridplan.model.features import EGO_DIM, NO_LIGHT, NUM_POLYLINE_TYPES, OBJECT_DIM, RASTER_CHANNELS
 
 
-def mlp(dims: list[int], last_act: bool = False) -> nn.Sequential:
+def mlp(dims: list[int], last_act: bool = False, zero_last: bool = False) -> nn.Sequential:
+    """Linear layers with ReLU between them; `zero_last` initialises the last layer to output 0."""
     layers: list[nn.Module] = []
     for i in range(len(dims) - 1):
         layers.append(nn.Linear(dims[i], dims[i + 1]))
         if i < len(dims) - 2 or last_act:
             layers.append(nn.ReLU(inplace=True))
+    if zero_last:
+        nn.init.zeros_(layers[-1 if not last_act else -2].weight)
+        nn.init.zeros_(layers[-1 if not last_act else -2].bias)
     return nn.Sequential(*layers)
 
 
@@ -63,18 +67,20 @@ class ObjectEncoder(nn.Module):
 
 
 class MapEncoder(nn.Module):
-    """PointNet-style polyline encoder: per-point MLP on (x, y, dx, dy), max-pool, + type embedding."""
+    """PointNet-style polyline encoder: per-point MLP on (x, y, dx, dy), max-pool, + embeddings of
+    the polyline type and of the t0 state of the light governing its lane (or none)."""
 
     def __init__(self, d: int):
         super().__init__()
         self.point = mlp([4, d, d], last_act=True)
         self.kind = nn.Embedding(NUM_POLYLINE_TYPES, d)
+        self.light = nn.Embedding(NO_LIGHT + 1, d)
         self.out = mlp([2 * d, d, d])
 
-    def forward(self, points: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+    def forward(self, points: torch.Tensor, kinds: torch.Tensor, lights: torch.Tensor) -> torch.Tensor:
         d = torch.diff(points, dim=-2, prepend=points[..., :1, :])
         f = self.point(torch.cat([points, d * 10.0], dim=-1)).amax(dim=-2)
-        return self.out(torch.cat([f, self.kind(kinds)], dim=-1))
+        return self.out(torch.cat([f, self.kind(kinds) + self.light(lights)], dim=-1))
 
 
 class EgoEncoder(nn.Module):

@@ -15,12 +15,18 @@ import torch
 from PIL import Image, ImageDraw
 
 from hybridplan.model.config import FeatureConfig
-from hybridplan.scene import AgentType, PolylineType, Scene
+from hybridplan.scene import AgentType, Command, LightState, PolylineType, Scene
 
-RASTER_CHANNELS = ("drivable", "centerline", "lane_boundary", "road_edge_stop_line", "agent_box",
+RASTER_CHANNELS = ("drivable", "centerline", "lane_boundary", "road_edge", "stop_line_light", "agent_box",
                    "agent_speed", "ego_history")
+LIGHT_VALUE = {LightState.RED: 255, LightState.YELLOW: 170, LightState.GREEN: 85, LightState.UNKNOWN: 40}
+"""Stop lines are drawn in the `stop_line_light` channel with their light's state at t0 as intensity."""
+NO_LIGHT = len(LightState)
+"""Map-token light code of a polyline whose lane no light governs (LightState codes are below it)."""
 EGO_DIM = 22
-OBJECT_DIM = 8 + len(AgentType)
+AGENT_HISTORY = 3
+"""Past object positions (at -1.5, -1.0, -0.5 s) in each object token, relative to its t0 position."""
+OBJECT_DIM = 8 + len(AgentType) + 3 * AGENT_HISTORY
 NUM_POLYLINE_TYPES = len(PolylineType)
 POSITION_SCALE_M = 32.0
 """Token positions are divided by this so that the raster area maps to about [-1, 1]."""
@@ -39,6 +45,7 @@ class SceneFeatures:
     objects_mask: np.ndarray  # (max_objects,) bool
     map_points: np.ndarray   # (max_polylines, points, 2) float32, xy / POSITION_SCALE_M
     map_type: np.ndarray     # (max_polylines,) int64 PolylineType
+    map_light: np.ndarray    # (max_polylines,) int64 LightState at t0 of the light governing the lane, or NO_LIGHT
     map_mask: np.ndarray     # (max_polylines,) bool
 
 
@@ -71,21 +78,36 @@ def _box_corners(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, width:
     return np.stack([cx, cy], axis=-1)
 
 
-def _polylines(scene: Scene) -> tuple[list[np.ndarray], list[int]]:
-    """Typed map polylines as `MapData.polylines` defines them, without building the objects."""
-    xys, kinds = [], []
+@dataclass(frozen=True)
+class Polylines:
+    """Typed map polylines as `MapData.polylines` defines them, with the t0 light state of each
+    polyline's lane (`NO_LIGHT` where none governs it)."""
+
+    xy_m: list[np.ndarray]
+    kind: list[int]
+    light: list[int]
+
+
+def _polylines(scene: Scene) -> Polylines:
+    lights: dict[int, int] = {}
+    for tl in scene.map.traffic_lights:  # a lane governed by several lights takes the most restrictive
+        lights[tl.lane_id] = min(lights.get(tl.lane_id, NO_LIGHT), int(tl.state))
+    xys, kinds, codes = [], [], []
     for lane in scene.map.lanes:
         xys += [lane.center_xy_m, lane.left_xy_m, lane.right_xy_m]
         kinds += [PolylineType.CENTERLINE,
                   PolylineType.LEFT_BOUNDARY if lane.left_id >= 0 else PolylineType.ROAD_EDGE,
                   PolylineType.RIGHT_BOUNDARY if lane.right_id >= 0 else PolylineType.ROAD_EDGE]
+        codes += [lights.get(lane.id, NO_LIGHT)] * 3
     for light in scene.map.traffic_lights:
         xys.append(light.stop_line_xy_m)
         kinds.append(PolylineType.STOP_LINE)
+        codes.append(int(light.state))
     for stop in scene.map.stop_lines_xy_m:
         xys.append(stop)
         kinds.append(PolylineType.STOP_LINE)
-    return xys, [int(k) for k in kinds]
+        codes.append(NO_LIGHT)
+    return Polylines(xys, [int(k) for k in kinds], codes)
 
 
 def resample_polylines(xys: list[np.ndarray], points: int, max_length_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,32 +163,33 @@ class Rasterizer:
         ends = np.cumsum([2 * len(p) for p in xys]).tolist()
         return [flat[a:b] for a, b in zip([0] + ends[:-1], ends)]
 
-    def __call__(self, scene: Scene, polylines: tuple[list[np.ndarray], list[int]] | None = None) -> np.ndarray:
+    def __call__(self, scene: Scene, polylines: Polylines | None = None) -> np.ndarray:
         n = self.size
         images = [Image.new("L", (n, n), 0) for _ in RASTER_CHANNELS]
         draws = [ImageDraw.Draw(im) for im in images]
-        xys, kinds = polylines if polylines is not None else _polylines(scene)
+        lines = polylines if polylines is not None else _polylines(scene)
         lanes = scene.map.lanes
         if lanes:
             for flat in self._flat_pixels([np.concatenate([ln.left_xy_m, ln.right_xy_m[::-1]]) for ln in lanes]):
                 draws[0].polygon(flat, fill=255)
         channel = {PolylineType.CENTERLINE: 1, PolylineType.LEFT_BOUNDARY: 2, PolylineType.RIGHT_BOUNDARY: 2,
-                   PolylineType.ROAD_EDGE: 3, PolylineType.STOP_LINE: 3}
-        if xys:
-            for flat, kind in zip(self._flat_pixels(xys), kinds):
-                draws[channel[kind]].line(flat, fill=255, width=1)
+                   PolylineType.ROAD_EDGE: 3, PolylineType.STOP_LINE: 4}
+        if lines.xy_m:
+            for flat, kind, light in zip(self._flat_pixels(lines.xy_m), lines.kind, lines.light):
+                fill = LIGHT_VALUE.get(light, 255) if kind == PolylineType.STOP_LINE else 255
+                draws[channel[kind]].line(flat, fill=fill, width=2 if kind == PolylineType.STOP_LINE else 1)
         a = scene.agents
         if len(a):
             corners = self.to_pixels(_box_corners(a.xy_m, a.heading_rad, a.length_m, a.width_m))
             speed = np.clip(np.linalg.norm(a.velocity_mps, axis=1) / self.speed_scale, 0, 1)
             for box, v in zip(corners, speed):
                 flat = box.reshape(-1).tolist()
-                draws[4].polygon(flat, fill=255)
-                draws[5].polygon(flat, fill=int(round(40 + 215 * v)))
+                draws[5].polygon(flat, fill=255)
+                draws[6].polygon(flat, fill=int(round(40 + 215 * v)))
         e = scene.ego
-        draws[6].line(self.to_pixels(e.history_xy_m).reshape(-1).tolist(), fill=128, width=2)
+        draws[7].line(self.to_pixels(e.history_xy_m).reshape(-1).tolist(), fill=128, width=2)
         ego_box = _box_corners(np.zeros((1, 2)), np.zeros(1), np.array([e.length_m]), np.array([e.width_m]))
-        draws[6].polygon(self.to_pixels(ego_box[0]).reshape(-1).tolist(), fill=255)
+        draws[7].polygon(self.to_pixels(ego_box[0]).reshape(-1).tolist(), fill=255)
         return np.stack([np.asarray(im, dtype=np.uint8) for im in images])
 
 
@@ -177,13 +200,18 @@ class FeatureExtractor:
         self.config = config
         self.rasterizer = Rasterizer(config)
 
+    def object_order(self, scene: Scene) -> np.ndarray:
+        """Rows of `scene.agents` in the object slots: the nearest `max_objects`, nearest first."""
+        a = scene.agents
+        return np.argsort(np.linalg.norm(a.xy_m, axis=1), kind="stable")[: self.config.tokens.max_objects]
+
     def objects(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         t = self.config.tokens
         out = np.zeros((t.max_objects, OBJECT_DIM), np.float32)
         mask = np.zeros(t.max_objects, bool)
         a = scene.agents
         if len(a):
-            order = np.argsort(np.linalg.norm(a.xy_m, axis=1), kind="stable")[: t.max_objects]
+            order = self.object_order(scene)
             k = len(order)
             h = a.heading_rad[order]
             out[:k, 0:2] = a.xy_m[order] / POSITION_SCALE_M
@@ -193,31 +221,37 @@ class FeatureExtractor:
             out[:k, 5] = a.width_m[order] / 2.0
             out[:k, 6:8] = a.velocity_mps[order] / 10.0
             out[np.arange(k), 8 + a.type[order]] = 1.0
+            past = a.history_xy_m[order, :AGENT_HISTORY] - a.xy_m[order, None]
+            ok = a.history_valid[order, :AGENT_HISTORY]
+            hist = 8 + len(AgentType)
+            out[:k, hist:hist + 2 * AGENT_HISTORY] = (np.where(ok[..., None], past, 0.0) / 10.0).reshape(k, -1)
+            out[:k, hist + 2 * AGENT_HISTORY:] = ok
             mask[:k] = True
         return out, mask
 
-    def map_tokens(self, polylines) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def map_tokens(self, polylines: Polylines) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         t = self.config.tokens
         pts = np.zeros((t.max_polylines, t.points_per_polyline, 2), np.float32)
         kinds = np.zeros(t.max_polylines, np.int64)
+        lights = np.full(t.max_polylines, NO_LIGHT, np.int64)
         mask = np.zeros(t.max_polylines, bool)
-        xys, kind_list = polylines
-        pieces, src = resample_polylines(xys, t.points_per_polyline, t.polyline_max_length_m)
+        pieces, src = resample_polylines(polylines.xy_m, t.points_per_polyline, t.polyline_max_length_m)
         if len(pieces):
             dist = np.linalg.norm(pieces, axis=-1).min(axis=1)
             k = min(t.max_polylines, len(pieces))
             order = np.argsort(dist, kind="stable")[:k]
             pts[:k] = pieces[order] / POSITION_SCALE_M
-            kinds[:k] = np.asarray(kind_list)[src[order]]
+            kinds[:k] = np.asarray(polylines.kind)[src[order]]
+            lights[:k] = np.asarray(polylines.light)[src[order]]
             mask[:k] = True
-        return pts, kinds, mask
+        return pts, kinds, lights, mask
 
     def __call__(self, scene: Scene) -> SceneFeatures:
         polylines = _polylines(scene)
         objects, objects_mask = self.objects(scene)
-        map_points, map_type, map_mask = self.map_tokens(polylines)
+        map_points, map_type, map_light, map_mask = self.map_tokens(polylines)
         return SceneFeatures(self.rasterizer(scene, polylines), ego_vector(scene), int(scene.command),
-                             objects, objects_mask, map_points, map_type, map_mask)
+                             objects, objects_mask, map_points, map_type, map_light, map_mask)
 
     def targets(self, scene: Scene) -> SceneTargets:
         truth = scene.require_truth()
@@ -239,7 +273,8 @@ class FeatureExtractor:
         return SceneTargets(truth.ego_future_xyh.astype(np.float32), boxes, size, mask)
 
 
-FEATURE_KEYS = ("raster", "ego", "command", "objects", "objects_mask", "map_points", "map_type", "map_mask")
+FEATURE_KEYS = ("raster", "ego", "command", "objects", "objects_mask", "map_points", "map_type", "map_light",
+                "map_mask")
 TARGET_KEYS = ("future_xyh", "agent_boxes", "agent_size", "agent_mask")
 
 
@@ -248,4 +283,48 @@ def collate(features: list[SceneFeatures], targets: list[SceneTargets] | None = 
     out = {key: torch.from_numpy(np.stack([getattr(f, key) for f in features])) for key in FEATURE_KEYS}
     if targets is not None:
         out.update({key: torch.from_numpy(np.stack([getattr(t, key) for t in targets])) for key in TARGET_KEYS})
+    return out
+
+
+_EGO_Y = [1, 3, 5, 7]
+_EGO_HEADING = [8, 9, 10, 11]
+_OBJECT_NEGATE = [1, 3, 7] + [8 + len(AgentType) + 2 * i + 1 for i in range(AGENT_HISTORY)]
+"""Object feature columns that change sign under y → -y: y, sin(heading), vy and the history y's."""
+
+
+def mirror_batch(batch: dict[str, torch.Tensor], flip: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Mirror the samples where `flip` (B,) is True left-right: y → -y and heading → -heading in every
+    input and target, LEFT ↔ RIGHT command, left ↔ right lane boundaries, the raster's rows reversed
+    (its y range is symmetric about the ego). Returns a new dict; unflipped rows are unchanged."""
+    if not bool(flip.any()):
+        return batch
+    out = dict(batch)
+
+    def rows(x: torch.Tensor) -> torch.Tensor:
+        return flip.view(-1, *([1] * (x.dim() - 1)))
+
+    out["raster"] = torch.where(rows(batch["raster"]), batch["raster"].flip(2), batch["raster"])
+    sign = torch.ones(batch["ego"].shape[-1], dtype=batch["ego"].dtype, device=flip.device)
+    sign[_EGO_Y + _EGO_HEADING] = -1.0
+    out["ego"] = torch.where(rows(batch["ego"]), batch["ego"] * sign, batch["ego"])
+    swap = torch.tensor([int(Command.RIGHT), int(Command.STRAIGHT), int(Command.LEFT), int(Command.UNKNOWN)],
+                        device=flip.device)
+    out["command"] = torch.where(flip, swap[batch["command"]], batch["command"])
+    sign = torch.ones(batch["objects"].shape[-1], dtype=batch["objects"].dtype, device=flip.device)
+    sign[_OBJECT_NEGATE] = -1.0
+    out["objects"] = torch.where(rows(batch["objects"]), batch["objects"] * sign, batch["objects"])
+    yflip = torch.tensor([1.0, -1.0], device=flip.device)
+    out["map_points"] = torch.where(rows(batch["map_points"]), batch["map_points"] * yflip, batch["map_points"])
+    kinds = torch.arange(NUM_POLYLINE_TYPES, device=flip.device)
+    kinds[PolylineType.LEFT_BOUNDARY], kinds[PolylineType.RIGHT_BOUNDARY] = (PolylineType.RIGHT_BOUNDARY,
+                                                                            PolylineType.LEFT_BOUNDARY)
+    out["map_type"] = torch.where(rows(batch["map_type"]), kinds[batch["map_type"]], batch["map_type"])
+    if "future_xyh" in batch:
+        s = torch.tensor([1.0, -1.0, -1.0], device=flip.device)
+        out["future_xyh"] = torch.where(rows(batch["future_xyh"]), batch["future_xyh"] * s, batch["future_xyh"])
+    if "agent_boxes" in batch:
+        s = torch.tensor([1.0, -1.0, -1.0, 1.0], device=flip.device)
+        out["agent_boxes"] = torch.where(rows(batch["agent_boxes"]), batch["agent_boxes"] * s, batch["agent_boxes"])
+    if "cand_xy" in batch:
+        out["cand_xy"] = torch.where(rows(batch["cand_xy"]), batch["cand_xy"] * yflip, batch["cand_xy"])
     return out

@@ -56,3 +56,31 @@ def constant_velocity_plan(batch: dict[str, torch.Tensor]) -> torch.Tensor:
     t = torch.arange(1, 9, dtype=torch.float32, device=speed.device) * 0.5
     x = speed[:, None] * t
     return torch.stack([x, torch.zeros_like(x), torch.zeros_like(x)], dim=-1)
+
+
+def jerk_proxy(xy_m: torch.Tensor, reduce: bool = True) -> torch.Tensor:
+    """Jerk proxy of plans (B, 8, 2) at 0.5 s (the origin prepended): the norm of the third finite
+    difference / 0.5³ at the 6 interior poses (m/s³); `reduce` gives its RMS over everything."""
+    p = torch.cat([xy_m.new_zeros(xy_m.shape[0], 1, 2), xy_m], dim=1)
+    norms = (torch.diff(p, n=3, dim=1) / 0.5 ** 3).norm(dim=-1)
+    return norms.pow(2).mean().sqrt() if reduce else norms
+
+
+def forecast_metrics(forecast_xy: torch.Tensor, probs: torch.Tensor, agent_boxes: torch.Tensor,
+                     objects_mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Sums over agent slots with a recorded future of the min-over-modes ADE and FDE, the most likely
+    mode's ADE and FDE (m, at the 8 pose times, valid poses only; FDE at the last valid pose), and
+    the count. `forecast_xy` (B, N, K, 8, 2), `agent_boxes` (B, A ≥ N, 8, 4)."""
+    n = forecast_xy.shape[1]
+    gt = agent_boxes[:, :n]
+    valid = (gt[..., 3] > 0.5) & objects_mask[..., None]
+    count = valid.sum(-1)
+    use = count > 0
+    err = (forecast_xy - gt[:, :, None, :, :2]).norm(dim=-1)                      # (B, N, K, 8)
+    ade = (err * valid[:, :, None]).sum(-1) / count.clamp(min=1)[..., None]
+    last = (valid * torch.arange(1, 9, device=valid.device)).argmax(-1)           # last valid pose index
+    fde = err.gather(-1, last[:, :, None, None].expand(*err.shape[:3], 1)).squeeze(-1)
+    top = probs.argmax(-1, keepdim=True)
+    return {"min_ade_sum": ade.amin(-1)[use].sum(), "min_fde_sum": fde.amin(-1)[use].sum(),
+            "top_ade_sum": ade.gather(-1, top).squeeze(-1)[use].sum(),
+            "top_fde_sum": fde.gather(-1, top).squeeze(-1)[use].sum(), "count": use.sum()}

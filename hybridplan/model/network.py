@@ -1,28 +1,36 @@
-"""The AnchDrive network: encoders, dynamic anchor heads, hybrid anchors and the diffusion decoder.
+"""The AnchDrive network: encoders, agent interaction, dynamic anchor heads, hybrid anchors, the
+truncated-diffusion decoder, and the forecast and sub-score heads.
 
-Trajectories are (8, 3) poses (x, y in metres, heading in rad) at 0.5 .. 4 s in the ego frame;
-the diffusion runs on x, y normalised to [-1, 1] (`TrajectoryNorm`), headings are regressed.
+Trajectories live in the smooth residual basis of `basis` (constant velocity from the t0 speed
+plus a quintic residual, 4 × 2 coefficients): anchors, diffusion samples and refined outputs are
+coefficient vectors, so every output is smooth and starts at the ego's state by construction;
+headings come from the analytic velocity. The diffusion runs on the coefficients normalised by
+`CoefficientNorm` (per-dimension half-ranges chosen from the training data so every anchor lies
+inside). The decoder predicts the clean coefficients as ``x_t / sqrt(ᾱ_t) + Δ`` with Δ from a
+zero-initialised layer, so an untrained refinement returns its (un-noised) input unchanged.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from hybridplan.model.anchors import TrajectoryNorm
+from hybridplan.model.anchors import CoefficientNorm
+from hybridplan.model.basis import COEFFS, TrajectoryBasis
 from hybridplan.model.config import ModelConfig
 from hybridplan.model.diffusion import DDIMScheduler
 from hybridplan.model.encoders import (CommandEncoder, EgoEncoder, MapEncoder, ObjectEncoder, RasterBEVEncoder,
                                        mlp)
+from hybridplan.model.heads import (POINT_SCALE_M, AgentInteraction, AgentState, Forecast, ForecastHead, SubScoreHead,
+                                    forecast_loss, predicted_epdms, subscore_loss)
+from hybridplan.model.layers import CrossAttention, FeedForward, sine_embed, timestep_embed
 
 POSES = 8
-SINE_FREQS = 8
-OFFSET_SCALE = 0.25
-"""Decoder offsets are predicted in units of 1/4 of the normalised range (≈ 10 m in x)."""
+EGO_SPEED_INDEX = 15
+"""Index of the t0 speed (/ 10 m/s) in the ego status vector (`features.ego_vector`)."""
 
 
 @dataclass
@@ -32,141 +40,110 @@ class Context:
 
     bev_map: torch.Tensor       # (B, d, H', W')
     bev_tokens: torch.Tensor    # (B, H'W', d) with positions
-    objects: torch.Tensor       # (B, 1 + No, d)
+    objects: torch.Tensor       # (B, 1 + No, d) after agent interaction
     objects_pad: torch.Tensor   # (B, 1 + No)
     map: torch.Tensor           # (B, 1 + Nm, d)
     map_pad: torch.Tensor       # (B, 1 + Nm)
     command: torch.Tensor       # (B, 2, d): command embedding and a null token
     ego_tokens: torch.Tensor    # (B, 2, d): ego status and command
     ego: torch.Tensor           # (B, d)
+    speed_mps: torch.Tensor     # (B,) ego speed at t0
+    object_features: torch.Tensor  # (B, No, OBJECT_DIM) the raw object features
+    objects_mask: torch.Tensor  # (B, No) True where a slot holds an object
+    forecast: Forecast | None
 
 
 @dataclass
 class LayerOutput:
-    xy_n: torch.Tensor      # (B, M, 8, 2) normalised clean-sample prediction
-    heading: torch.Tensor   # (B, M, 8) rad
+    coeffs_n: torch.Tensor  # (B, M, 4, 2) normalised clean-sample prediction
     logit: torch.Tensor     # (B, M) mode score logits
 
 
-def sine_embed(x: torch.Tensor, freqs: int = SINE_FREQS) -> torch.Tensor:
-    """Sin/cos features of values in about [-1, 1] at frequencies π·2^k, k < freqs (last dim grows ×2·freqs)."""
-    f = math.pi * (2.0 ** torch.arange(freqs, device=x.device, dtype=x.dtype))
-    a = x[..., None] * f
-    return torch.cat([a.sin(), a.cos()], dim=-1).flatten(-2)
+@dataclass
+class SampleOutput:
+    """What `AnchDriveNet.sample` returns (ego frame at t0)."""
 
-
-def timestep_embed(t: torch.Tensor, d: int) -> torch.Tensor:
-    half = d // 2
-    f = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / half)
-    a = t.float()[:, None] * f[None]
-    return torch.cat([a.sin(), a.cos()], dim=-1)
-
-
-class Attention(nn.Module):
-    """Multi-head attention (batch first) with a key padding mask (True = padding); lighter per call
-    than `nn.MultiheadAttention` at batch 1. Every key set holds an unmasked token, so no row is empty."""
-
-    def __init__(self, d: int, heads: int, dropout: float):
-        super().__init__()
-        self.heads = heads
-        self.dropout = dropout
-        self.q = nn.Linear(d, d)
-        self.kv = nn.Linear(d, 2 * d)
-        self.out = nn.Linear(d, d)
-
-    def forward(self, query, keys, key_padding_mask=None):
-        b, nq, d = query.shape
-        h = self.heads
-        q = self.q(query).view(b, nq, h, d // h).transpose(1, 2)
-        k, v = self.kv(keys).view(b, keys.shape[1], 2, h, d // h).permute(2, 0, 3, 1, 4)
-        w = (q @ k.transpose(-1, -2)) * (d // h) ** -0.5
-        if key_padding_mask is not None:
-            w = w.masked_fill(key_padding_mask[:, None, None, :], float("-inf"))
-        w = w.softmax(dim=-1)
-        if self.training and self.dropout > 0:
-            w = F.dropout(w, self.dropout)
-        o = w @ v
-        return self.out(o.transpose(1, 2).reshape(b, nq, d))
-
-
-def _mha(d: int, heads: int, dropout: float) -> Attention:
-    return Attention(d, heads, dropout)
+    poses: torch.Tensor          # (B, M, 8, 3) refined candidates
+    scores: torch.Tensor         # (B, M) imitation mode scores in [0, 1]
+    anchors: torch.Tensor        # (B, M, 8, 3) the hybrid anchors the candidates started from
+    subscores: torch.Tensor | None  # (B, M, 8) learned sub-score probabilities
+    selection: torch.Tensor      # (B, M) the score the top mode is chosen by
+    forecast: Forecast | None
+    context: Context
 
 
 class DynamicAnchorGenerator(nn.Module):
     """One query per head (from the ego status) attends to its stream; the queries are fused by
-    self-attention; a separate MLP per head then regresses one (8, 3) anchor."""
+    self-attention; a separate MLP per head gives one anchor's normalised residual coefficients,
+    zero-initialised (an untrained head proposes constant velocity)."""
 
     def __init__(self, heads: list[str], d: int, num_heads: int, ffn_mult: int, dropout: float):
         super().__init__()
         self.heads = list(heads)
         self.query = nn.Parameter(torch.randn(len(heads), d) * 0.02)
-        self.attn = nn.ModuleDict({h: _mha(d, num_heads, dropout) for h in heads})
-        self.attn_norm = nn.ModuleDict({h: nn.LayerNorm(d) for h in heads})
-        self.fuse = _mha(d, num_heads, dropout)
-        self.fuse_norm = nn.LayerNorm(d)
-        self.ffn = mlp([d, d * ffn_mult, d])
-        self.ffn_norm = nn.LayerNorm(d)
-        self.out = nn.ModuleDict({h: mlp([d, d, POSES * 3]) for h in heads})
+        self.attn = nn.ModuleDict({h: CrossAttention(d, num_heads, dropout) for h in heads})
+        self.fuse = CrossAttention(d, num_heads, dropout)
+        self.ffn = FeedForward(d, ffn_mult, dropout)
+        self.out = nn.ModuleDict({h: mlp([d, d, COEFFS * 2], zero_last=True) for h in heads})
 
     def forward(self, ctx: Context) -> torch.Tensor:
-        """→ (B, H, 8, 3): normalised x, y and heading (rad) per head."""
+        """→ (B, H, 4, 2) normalised coefficients per head."""
         streams = {"bev": (ctx.bev_tokens, None), "objects": (ctx.objects, ctx.objects_pad),
                    "map": (ctx.map, ctx.map_pad), "command": (ctx.command, None)}
         qs = []
         for i, h in enumerate(self.heads):
             keys, pad = streams[h]
-            q = ctx.ego[:, None] + self.query[i]
-            qs.append(self.attn_norm[h](q + self.attn[h](q, keys, key_padding_mask=pad)))
+            qs.append(self.attn[h](ctx.ego[:, None] + self.query[i], keys, key_padding_mask=pad))
         q = torch.cat(qs, dim=1)
-        q = self.fuse_norm(q + self.fuse(q, q))
-        q = self.ffn_norm(q + self.ffn(q))
+        q = self.ffn(self.fuse(q, q))
         out = torch.stack([self.out[h](q[:, i]) for i, h in enumerate(self.heads)], dim=1)
-        return out.view(q.shape[0], len(self.heads), POSES, 3)
+        return out.view(q.shape[0], len(self.heads), COEFFS, 2)
 
 
 class DecoderLayer(nn.Module):
     """BEV sampled at the trajectory points, self-attention over modes, cross-attention to objects,
-    map and ego, FFN, FiLM by the timestep; heads give x, y offsets, headings and a score."""
+    map and ego, FFN, FiLM by the timestep; heads give coefficient offsets (zero-initialised) and a score."""
 
     def __init__(self, d: int, num_heads: int, ffn_mult: int, dropout: float):
         super().__init__()
         self.bev_proj = nn.Linear(POSES * d, d)
-        self.self_attn = _mha(d, num_heads, dropout)
-        self.obj_attn = _mha(d, num_heads, dropout)
-        self.map_attn = _mha(d, num_heads, dropout)
-        self.ego_attn = _mha(d, num_heads, dropout)
-        self.norms = nn.ModuleList([nn.LayerNorm(d) for _ in range(6)])
-        self.ffn = mlp([d, d * ffn_mult, d])
+        self.bev_norm = nn.LayerNorm(d)
+        self.self_attn = CrossAttention(d, num_heads, dropout)
+        self.obj_attn = CrossAttention(d, num_heads, dropout)
+        self.map_attn = CrossAttention(d, num_heads, dropout)
+        self.ego_attn = CrossAttention(d, num_heads, dropout)
+        self.ffn = FeedForward(d, ffn_mult, dropout)
         self.film = nn.Linear(d, 2 * d)
-        self.offset = mlp([d, d, POSES * 3])
+        self.offset = mlp([d, d, COEFFS * 2], zero_last=True)
         self.score = mlp([d, d, 1])
 
     def forward(self, q, bev_samples, ctx: Context, t_emb):
         b, m, _ = q.shape
-        n = self.norms
-        q = n[0](q + self.bev_proj(bev_samples))
-        q = n[1](q + self.self_attn(q, q))
-        q = n[2](q + self.obj_attn(q, ctx.objects, key_padding_mask=ctx.objects_pad))
-        q = n[3](q + self.map_attn(q, ctx.map, key_padding_mask=ctx.map_pad))
-        q = n[4](q + self.ego_attn(q, ctx.ego_tokens))
-        q = n[5](q + self.ffn(q))
+        q = self.bev_norm(q + self.bev_proj(bev_samples))
+        q = self.self_attn(q, q)
+        q = self.obj_attn(q, ctx.objects, key_padding_mask=ctx.objects_pad)
+        q = self.map_attn(q, ctx.map, key_padding_mask=ctx.map_pad)
+        q = self.ego_attn(q, ctx.ego_tokens)
+        q = self.ffn(q)
         scale, shift = self.film(t_emb).chunk(2, dim=-1)
         q = q * (1 + scale[:, None]) + shift[:, None]
-        return q, self.offset(q).view(b, m, POSES, 3), self.score(q).squeeze(-1)
+        return q, self.offset(q).view(b, m, COEFFS, 2), self.score(q).squeeze(-1)
 
 
 class AnchDriveNet(nn.Module):
-    def __init__(self, config: ModelConfig, static_anchors_xyh: torch.Tensor):
+    def __init__(self, config: ModelConfig, static_anchors: torch.Tensor, coeff_scale: torch.Tensor):
         super().__init__()
         self.config = config
         net, feat = config.network, config.features
         d = net.d_model
         k = config.anchors.num_static
-        if tuple(static_anchors_xyh.shape) != (k, POSES, 3):
-            raise ValueError(f"static anchors: expected shape ({k}, {POSES}, 3), got {tuple(static_anchors_xyh.shape)}")
-        self.register_buffer("static_anchors", static_anchors_xyh.float().clone())
-        self.traj_norm = TrajectoryNorm(config.norm)
+        if tuple(static_anchors.shape) != (k, COEFFS, 2):
+            raise ValueError(f"static anchors: expected shape ({k}, {COEFFS}, 2), got {tuple(static_anchors.shape)}")
+        if tuple(coeff_scale.shape) != (COEFFS, 2):
+            raise ValueError(f"coefficient scale: expected shape ({COEFFS}, 2), got {tuple(coeff_scale.shape)}")
+        self.register_buffer("static_anchors", static_anchors.float().clone())
+        self.basis = TrajectoryBasis()
+        self.norm = CoefficientNorm(coeff_scale)
         dc = config.diffusion
         self.scheduler = DDIMScheduler(dc.train_timesteps, dc.beta_start, dc.beta_end)
         r = feat.raster
@@ -181,14 +158,20 @@ class AnchDriveNet(nn.Module):
         self.ego = EgoEncoder(d)
         self.command = CommandEncoder(d)
         self.null_tokens = nn.Parameter(torch.randn(3, d) * 0.02)
+        fc = config.forecast
+        self.interaction = AgentInteraction(d, net.num_heads, net.ffn_mult, net.dropout, fc.layers)
+        self.forecaster = ForecastHead(d, fc.modes) if fc.enabled else None
         self.heads = list(config.anchors.dynamic_heads)
         self.dynamic = (DynamicAnchorGenerator(self.heads, d, net.num_heads, net.ffn_mult, net.dropout)
                         if self.heads else None)
-        self.query = mlp([POSES * 2 * 2 * SINE_FREQS, d, d])
+        self.query = mlp([POSES * 2 * 2 * 8, d, d])
+        self.coeff_in = nn.Linear(COEFFS * 2, d)
         self.source = nn.Embedding(1 + len(self.heads), d)
         self.time = mlp([d, d, d])
         self.layers = nn.ModuleList([DecoderLayer(d, net.num_heads, net.ffn_mult, net.dropout)
                                      for _ in range(net.decoder_layers)])
+        self.subscore_head = SubScoreHead(d, net.num_heads, net.ffn_mult, net.dropout) \
+            if config.subscores.enabled else None
         self.register_buffer("source_ids", torch.tensor([0] * k + list(range(1, 1 + len(self.heads)))),
                              persistent=False)
 
@@ -196,6 +179,7 @@ class AnchDriveNet(nn.Module):
     def anchor_sources(self) -> tuple[str, ...]:
         return ("static",) * self.config.anchors.num_static + tuple(self.heads)
 
+    # ------------------------------------------------------------------ encoding
     def encode(self, batch: dict[str, torch.Tensor]) -> Context:
         bev_map = self.bev(batch)
         b, d = bev_map.shape[:2]
@@ -204,106 +188,163 @@ class AnchDriveNet(nn.Module):
         valid = torch.ones(b, 1, dtype=torch.bool, device=bev_map.device)
         objects = torch.cat([null[:, :1], self.objects(batch["objects"])], dim=1)
         objects_pad = ~torch.cat([valid, batch["objects_mask"]], dim=1)
-        map_tokens = torch.cat([null[:, 1:2], self.map(batch["map_points"], batch["map_type"])], dim=1)
+        map_tokens = torch.cat([null[:, 1:2], self.map(batch["map_points"], batch["map_type"], batch["map_light"])],
+                               dim=1)
         map_pad = ~torch.cat([valid, batch["map_mask"]], dim=1)
+        objects = self.interaction(objects, objects_pad, map_tokens, map_pad, bev_tokens)
+        forecast = None
+        if self.forecaster is not None:
+            forecast = self.forecaster(objects[:, 1:], batch["objects"], self.basis, self.norm.scale)
         ego = self.ego(batch["ego"])
         cmd = self.command(batch["command"])
+        speed = (batch["ego"][:, EGO_SPEED_INDEX] * 10.0).clamp(min=0.0)
         return Context(bev_map, bev_tokens, objects, objects_pad, map_tokens, map_pad,
-                       torch.stack([cmd, null[:, 2]], dim=1), torch.stack([ego, cmd], dim=1), ego)
+                       torch.stack([cmd, null[:, 2]], dim=1), torch.stack([ego, cmd], dim=1), ego, speed,
+                       batch["objects"], batch["objects_mask"], forecast)
 
-    def dynamic_anchors(self, ctx: Context) -> torch.Tensor:
-        """(B, H, 8, 3) dynamic anchors in metres / rad."""
-        out = self.dynamic(ctx)
-        return torch.cat([self.traj_norm.denormalise(out[..., :2]), out[..., 2:]], dim=-1)
+    # ------------------------------------------------------------------ trajectories
+    def points(self, coeffs_n: torch.Tensor, ctx: Context) -> torch.Tensor:
+        """Poses (B, M, 8, 2) of normalised coefficients (B, M, 4, 2)."""
+        return self.basis.points(self.norm.denormalise(coeffs_n), ctx.speed_mps[:, None])
+
+    def poses(self, coeffs_n: torch.Tensor, ctx: Context) -> torch.Tensor:
+        """(x, y, heading) poses (B, M, 8, 3), heading from the analytic velocity."""
+        return self.basis.poses(self.norm.denormalise(coeffs_n), ctx.speed_mps[:, None])
 
     def hybrid_anchors(self, ctx: Context) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Static anchors followed by the dynamic ones: (B, M, 8, 3), and the dynamic part alone."""
+        """Normalised coefficients of the static anchors followed by the dynamic ones (B, M, 4, 2),
+        and the dynamic part alone."""
         b = ctx.ego.shape[0]
-        static = self.static_anchors[None].expand(b, -1, -1, -1)
+        static = self.norm.normalise(self.static_anchors)[None].expand(b, -1, -1, -1)
         if self.dynamic is None:
             return static, None
-        dyn = self.dynamic_anchors(ctx)
+        dyn = self.dynamic(ctx)
         return torch.cat([static, dyn], dim=1), dyn
 
-    def _bev_grid(self, xy_m: torch.Tensor) -> torch.Tensor:
+    def _bev_samples(self, ctx: Context, xy_m: torch.Tensor) -> torch.Tensor:
+        """BEV features bilinearly sampled at points (B, M, 8, 2) → (B, M, 8·d)."""
         gx = 2 * (xy_m[..., 0] - self.bev_x_min_m) / self.bev_extent_m - 1
         gy = 2 * (self.bev_y_max_m - xy_m[..., 1]) / self.bev_extent_m - 1
-        return torch.stack([gx, gy], dim=-1)
+        grid = torch.stack([gx, gy], dim=-1)
+        s = F.grid_sample(ctx.bev_map, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        return s.permute(0, 2, 3, 1).reshape(*xy_m.shape[:2], -1)
 
-    def decode(self, ctx: Context, xy_n: torch.Tensor, t: torch.Tensor) -> list[LayerOutput]:
-        """Predict the clean sample from noisy normalised x, y (B, M, 8, 2) at timesteps t (B,)."""
-        b, m = xy_n.shape[:2]
-        q = self.query(sine_embed(xy_n).flatten(-2)) + self.source(self.source_ids[:m])[None]
+    def decode(self, ctx: Context, x_n: torch.Tensor, t: torch.Tensor) -> list[LayerOutput]:
+        """Predict the clean normalised coefficients from noisy ones (B, M, 4, 2) at timesteps t (B,)."""
+        b, m = x_n.shape[:2]
+        cur = x_n / self.scheduler.alpha_bar(t, x_n).sqrt()
+        scale = x_n.new_tensor(POINT_SCALE_M)
+        xy = self.points(cur, ctx)
+        q = self.query(sine_embed(xy / scale).flatten(-2)) + self.coeff_in(cur.flatten(-2))
+        q = q + self.source(self.source_ids[:m])[None]
         t_emb = self.time(timestep_embed(t, q.shape[-1]))
         outs = []
-        cur = xy_n
         for layer in self.layers:
-            grid = self._bev_grid(self.traj_norm.denormalise(cur))
-            samples = F.grid_sample(ctx.bev_map, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-            samples = samples.permute(0, 2, 3, 1).reshape(b, m, -1)
-            q, offset, logit = layer(q, samples, ctx, t_emb)
-            new = cur + OFFSET_SCALE * offset[..., :2]
-            outs.append(LayerOutput(new, offset[..., 2], logit))
+            q, delta, logit = layer(q, self._bev_samples(ctx, xy), ctx, t_emb)
+            new = cur + delta
+            outs.append(LayerOutput(new, logit))
             cur = new.detach()
+            xy = self.points(cur, ctx)
         return outs
 
+    def subscore_logits(self, ctx: Context, cand_xy: torch.Tensor) -> torch.Tensor:
+        """Learned sub-score logits (B, C, 8) of candidate points (B, C, 8, 2)."""
+        if ctx.forecast is not None:
+            fxy, probs = ctx.forecast.xy_m.detach(), ctx.forecast.probs.detach()
+        else:
+            fxy, probs = self._constant_velocity_agents(ctx)
+        return self.subscore_head(cand_xy, self._bev_samples(ctx, cand_xy), fxy, probs, ctx.object_features,
+                                  ctx.objects_mask, ctx.map, ctx.map_pad, ctx.ego_tokens)
+
+    def _constant_velocity_agents(self, ctx: Context):
+        """Constant-velocity futures (B, N, 1, 8, 2) of the objects, one mode of probability 1."""
+        agents = AgentState.from_objects(ctx.object_features)
+        zero = ctx.object_features.new_zeros(*agents.speed_mps.shape, 1, COEFFS, 2)
+        xy = agents.to_ego(self.basis.points(zero, agents.speed_mps[..., None]))
+        return xy, torch.ones_like(xy[..., 0, 0])
+
+    # ------------------------------------------------------------------ training
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Training loss on a batch with targets: (total, named parts)."""
         lc = self.config.loss
         ctx = self.encode(batch)
-        gt = batch["future_xyh"].float()
+        gt = batch["future_xyh"][..., :2].float()
         parts: dict[str, torch.Tensor] = {}
         total = gt.new_zeros(())
         anchors, dyn = self.hybrid_anchors(ctx)
         if dyn is not None:
-            err = pose_l1(dyn, gt[:, None], lc.heading_weight)
+            err = pose_l1(self.points(dyn, ctx), gt[:, None])
             parts["dyn_wta"] = err.min(dim=1).values.mean()
             parts["dyn_all"] = err.mean()
             total = total + lc.dynamic_wta_weight * parts["dyn_wta"] + lc.dynamic_all_weight * parts["dyn_all"]
             anchors = anchors.detach()
-        pos = (anchors[..., :2] - gt[:, None, :, :2]).norm(dim=-1).mean(dim=-1).argmin(dim=1)
         b = gt.shape[0]
-        x0 = self.traj_norm.normalise(anchors[..., :2])
         t = torch.randint(0, self.config.diffusion.train_max_t, (b,), device=gt.device)
-        xt = self.scheduler.add_noise(x0, torch.randn_like(x0), t).clamp(-1, 1)
+        xt = self.scheduler.add_noise(anchors, torch.randn_like(anchors), t)
+        outs = self.decode(ctx, xt, t)
+        pos = self.positive(ctx, anchors, outs[-1], gt)
         rows = torch.arange(b, device=gt.device)
         score_loss = gt.new_zeros(())
         traj_loss = gt.new_zeros(())
-        for out in self.decode(ctx, xt, t):
-            pred = torch.cat([self.traj_norm.denormalise(out.xy_n[rows, pos]), out.heading[rows, pos, :, None]], -1)
-            traj_loss = traj_loss + pose_l1(pred, gt, lc.heading_weight).mean()
+        for out in outs:
+            pred = self.points(out.coeffs_n[rows, pos][:, None], ctx)[:, 0]
+            traj_loss = traj_loss + pose_l1(pred, gt).mean()
             score_loss = score_loss + score_loss_fn(out.logit, pos, lc.score)
         parts["traj"] = traj_loss
         parts["score"] = score_loss
         total = total + lc.traj_weight * traj_loss + lc.score_weight * score_loss
+        if ctx.forecast is not None and "agent_boxes" in batch:
+            parts["forecast"] = forecast_loss(ctx.forecast, batch["agent_boxes"], batch["objects_mask"])
+            total = total + lc.forecast_weight * parts["forecast"]
+        if self.subscore_head is not None and "cand_xy" in batch:
+            logits = self.subscore_logits(ctx, batch["cand_xy"])
+            parts["subscore"] = subscore_loss(logits, batch["cand_scores"], batch["cand_mask"].float())
+            total = total + lc.subscore_weight * parts["subscore"]
         return total, {k: v.detach() for k, v in parts.items()}
 
-    @torch.no_grad()
-    def sample(self, batch: dict[str, torch.Tensor], steps: int, generator: torch.Generator | None = None):
-        """Truncated DDIM from the hybrid anchors → (trajectories (B, M, 8, 3), scores (B, M), anchors).
+    def positive(self, ctx: Context, anchors_n: torch.Tensor, last: LayerOutput, gt: torch.Tensor) -> torch.Tensor:
+        """Index of the positive mode per sample (see `LossConfig.positive`)."""
+        rule = self.config.loss.positive
+        source = last.coeffs_n.detach() if rule == "prediction" else anchors_n
+        if rule == "static":
+            source = source[:, : self.config.anchors.num_static]
+        dist = (self.points(source, ctx) - gt[:, None]).norm(dim=-1).mean(dim=-1)
+        return dist.argmin(dim=1)
 
-        One noise draw (M, 8, 2) is shared by every scene of the batch, so a scene's result does not
-        depend on the batch it is in.
-        """
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def sample(self, batch: dict[str, torch.Tensor], steps: int, noise_n: torch.Tensor | None = None,
+               inference_t: int | None = None) -> SampleOutput:
+        """Truncated DDIM from the hybrid anchors. `noise_n` (B, M, 4, 2) is the standard normal draw
+        of each scene (zeros when None); the samples start at `inference_t` (config default)."""
         ctx = self.encode(batch)
         anchors, _ = self.hybrid_anchors(ctx)
-        x0 = self.traj_norm.normalise(anchors[..., :2])
-        ts = self.scheduler.inference_timesteps(self.config.diffusion.inference_t, steps)
-        noise = torch.randn(x0.shape[1:], generator=generator, device=x0.device, dtype=x0.dtype).expand_as(x0)
-        x = self.scheduler.add_noise(x0, noise, ts[0]).clamp(-1, 1)
+        start = self.config.diffusion.inference_t if inference_t is None else inference_t
+        ts = self.scheduler.inference_timesteps(start, steps)
+        noise = torch.zeros_like(anchors) if noise_n is None else noise_n.to(anchors)
+        x = self.scheduler.add_noise(anchors, noise, ts[0])
         b = x.shape[0]
         for i, t in enumerate(ts):
             out = self.decode(ctx, x, torch.full((b,), t, device=x.device, dtype=torch.long))[-1]
-            x = self.scheduler.step(out.xy_n, t, x, ts[i + 1] if i + 1 < len(ts) else -1)
-        traj = torch.cat([self.traj_norm.denormalise(x), out.heading[..., None]], dim=-1)
+            x = self.scheduler.step(out.coeffs_n, t, x, ts[i + 1] if i + 1 < len(ts) else -1)
+        poses = self.poses(x, ctx)
         scores = out.logit.softmax(dim=-1) if self.config.loss.score == "ce" else out.logit.sigmoid()
-        return traj, scores, anchors
+        sub = None if self.subscore_head is None else self.subscore_logits(ctx, poses[..., :2]).sigmoid()
+        return SampleOutput(poses, scores, self.poses(anchors, ctx), sub, self.selection_score(scores, sub),
+                            ctx.forecast, ctx)
+
+    def selection_score(self, scores: torch.Tensor, subscores: torch.Tensor | None) -> torch.Tensor:
+        """The score the model's top mode is chosen by (`SelectionConfig`)."""
+        sel = self.config.selection
+        if sel.rule == "imitation" or subscores is None:
+            return scores
+        return sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
 
 
-def pose_l1(pred: torch.Tensor, target: torch.Tensor, heading_weight: float) -> torch.Tensor:
-    """Mean over the 8 poses of |dx| + |dy| + w·|dheading| (m), reduced over the last two dims."""
+def pose_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean over the 8 poses of |dx| + |dy| (m), reduced over the last two dims."""
     d = (pred - target).abs()
-    return (d[..., 0] + d[..., 1] + heading_weight * d[..., 2]).mean(dim=-1)
+    return (d[..., 0] + d[..., 1]).mean(dim=-1)
 
 
 def score_loss_fn(logits: torch.Tensor, positive: torch.Tensor, kind: str) -> torch.Tensor:
@@ -315,3 +356,5 @@ def score_loss_fn(logits: torch.Tensor, positive: torch.Tensor, kind: str) -> to
     p_t = p * target + (1 - p) * (1 - target)
     alpha = 0.25 * target + 0.75 * (1 - target)
     return (alpha * (1 - p_t) ** 2 * ce).sum(dim=1).mean()
+
+

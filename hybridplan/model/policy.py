@@ -1,7 +1,8 @@
-"""Inference API: scenes in, refined candidate trajectories with scores out (`AnchDrivePolicy`)."""
+"""Inference API: scenes in, refined candidate trajectories with scores and agent forecasts out."""
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -9,12 +10,28 @@ import numpy as np
 import torch
 
 from hybridplan.config import ConfigError, load_config, to_dict
+from hybridplan.model.basis import COEFFS, POSE_TIMES_S, TrajectoryBasis, basis_at
 from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_state
 from hybridplan.model.command import CommandProvider, SceneCommandProvider
 from hybridplan.model.config import ModelConfig
 from hybridplan.model.features import FeatureExtractor, collate
-from hybridplan.model.network import AnchDriveNet
-from hybridplan.scene import Scene
+from hybridplan.model.heads import SUBSCORE_NAMES, AgentState, Forecast
+from hybridplan.model.network import AnchDriveNet, Context
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Scene
+
+
+@dataclass(frozen=True)
+class AgentForecast:
+    """Learned multimodal futures of the scene's agents at 0.1 s for t = 0 .. 4 s (ego frame at t0).
+
+    Rows follow `agent_rows` (indices into `scene.agents`: the nearest `max_objects` agents);
+    agents beyond them have no learned forecast.
+    """
+
+    agent_rows: np.ndarray    # (N,) int
+    xy_m: np.ndarray          # (N, K, 41, 2)
+    heading_rad: np.ndarray   # (N, K, 41)
+    probs: np.ndarray         # (N, K)
 
 
 @dataclass(frozen=True)
@@ -22,72 +39,105 @@ class Proposals:
     """Candidates for one scene, ego frame at t0, poses at 0.5 .. 4 s."""
 
     trajectories_xyh: np.ndarray    # (M, 8, 3) refined candidates
-    scores: np.ndarray              # (M,) confidence in [0, 1]
+    scores: np.ndarray              # (M,) imitation confidence in [0, 1]
     anchors_xyh: np.ndarray         # (M, 8, 3) hybrid anchor each candidate started from
     anchor_source: tuple[str, ...]  # "static" or the dynamic head name
+    selection: np.ndarray           # (M,) the score the top mode is chosen by (`SelectionConfig`)
+    subscores: dict[str, np.ndarray] | None = None
+    """Learned sub-score probabilities (M,) per name of `SUBSCORE_NAMES`, or None without the head."""
+    forecast: AgentForecast | None = None
+
+    @property
+    def best_index(self) -> int:
+        return int(np.argmax(self.selection))
 
     @property
     def best_xyh(self) -> np.ndarray:
-        return self.trajectories_xyh[int(np.argmax(self.scores))]
+        return self.trajectories_xyh[self.best_index]
+
+
+def scene_noise_seed(scene_id: str, seed: int) -> int:
+    """A 63-bit seed from the policy seed and the scene id: fresh noise per scene, the same for the
+    same scene and seed in any process (sha1, not Python's salted hash)."""
+    digest = hashlib.sha1(f"{seed}:{scene_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
 
 
 class AnchDrivePolicy:
     """Wraps a trained (or fresh) `AnchDriveNet` with feature extraction and seeded sampling.
 
-    `seed` seeds the anchor noise of every call afresh, so the same scene always gives the same
-    proposals. The command comes from `command_provider` (default: `scene.command`).
-    Creating a policy turns on torch's flush-denormal mode (process-wide): on CPU, denormal
-    floats in attention made inference and training several times slower.
+    Each scene gets its own noise draw from a generator seeded by `scene_noise_seed(scene_id,
+    seed)`, so proposals are deterministic per scene and seed and do not depend on the batch.
+    The command comes from `command_provider` (default: `scene.command`). Creating a policy turns
+    on torch's flush-denormal mode (process-wide): on CPU, denormal floats in attention made
+    inference and training several times slower.
     """
 
     def __init__(self, net: AnchDriveNet, device: str = "cpu", denoising_steps: int | None = None, seed: int = 0,
-                 command_provider: CommandProvider | None = None):
+                 command_provider: CommandProvider | None = None, inference_t: int | None = None):
         torch.set_flush_denormal(True)
         self.net = net.to(device).eval()
         self.device = torch.device(device)
         self.config: ModelConfig = net.config
-        self.denoising_steps = denoising_steps or self.config.diffusion.denoising_steps
+        self.denoising_steps = self.config.diffusion.denoising_steps if denoising_steps is None else denoising_steps
         if not 1 <= self.denoising_steps <= 5:
             raise ValueError(f"denoising_steps must be 1..5, got {self.denoising_steps}")
+        self.inference_t = self.config.diffusion.inference_t if inference_t is None else inference_t
+        self.net.scheduler.inference_timesteps(self.inference_t, self.denoising_steps)  # raises if they do not fit
         self.seed = seed
         self.features = FeatureExtractor(self.config.features)
         self.command_provider = command_provider or SceneCommandProvider()
-        self.static_anchors_xyh = net.static_anchors.cpu().numpy().copy()
+        self.static_anchors_xyh = self._static_anchor_poses()
+        pos, _ = basis_at(np.arange(AGENT_FUTURE_STEPS) * DT_S)
+        self._dense_pos = torch.tensor(pos, dtype=torch.float32)
+        self._dense_t = torch.arange(AGENT_FUTURE_STEPS, dtype=torch.float32) * DT_S
 
     @classmethod
-    def from_config(cls, config: dict | ModelConfig | None = None, static_anchors_xyh: np.ndarray | None = None,
-                    **kwargs) -> "AnchDrivePolicy":
-        """An untrained model (tests, benchmarks); static anchors default to straight lines at 0..20 m/s."""
+    def from_config(cls, config: dict | ModelConfig | str | None = None, static_anchors: np.ndarray | None = None,
+                    coeff_scale: np.ndarray | None = None, **kwargs) -> "AnchDrivePolicy":
+        """An untrained model (tests, benchmarks); static anchors default to a fan of gentle accelerations
+        and lateral moves, the scale to 10 m per coefficient."""
         cfg = config if isinstance(config, ModelConfig) else load_config(ModelConfig, config)
-        if static_anchors_xyh is None:
-            k = cfg.anchors.num_static
-            speeds = np.linspace(0.0, 20.0, k)
-            t = np.arange(1, 9) * 0.5
-            static_anchors_xyh = np.zeros((k, 8, 3), np.float32)
-            static_anchors_xyh[..., 0] = speeds[:, None] * t
+        k = cfg.anchors.num_static
+        if static_anchors is None:
+            static_anchors = np.zeros((k, COEFFS, 2), np.float32)
+            static_anchors[:, 0, 0] = np.linspace(-8.0, 8.0, k)
+            static_anchors[:, 0, 1] = np.linspace(-3.0, 3.0, k)[::-1]
+        if coeff_scale is None:
+            coeff_scale = np.full((COEFFS, 2), 10.0, np.float32)
         torch.manual_seed(cfg.train.seed)
-        return cls(AnchDriveNet(cfg, torch.as_tensor(static_anchors_xyh, dtype=torch.float32)), **kwargs)
+        net = AnchDriveNet(cfg, torch.as_tensor(static_anchors, dtype=torch.float32),
+                           torch.as_tensor(coeff_scale, dtype=torch.float32))
+        return cls(net, **kwargs)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", denoising_steps: int | None = None,
-                        seed: int = 0, command_provider: CommandProvider | None = None) -> "AnchDrivePolicy":
+                        seed: int = 0, command_provider: CommandProvider | None = None,
+                        inference_t: int | None = None) -> "AnchDrivePolicy":
         data = load_checkpoint(path, "anchdrive")
         try:
             cfg = load_config(ModelConfig, data["config"])
         except ConfigError as exc:
             raise CheckpointError(f"{path}: stored config is invalid ({exc})") from None
-        anchors = data.get("static_anchors_xyh")
-        if not isinstance(anchors, torch.Tensor):
-            raise CheckpointError(f"{path}: no static anchors")
+        state = data["state_dict"]
+        anchors, scale = state.get("static_anchors"), state.get("norm.scale")
+        if not isinstance(anchors, torch.Tensor) or not isinstance(scale, torch.Tensor):
+            raise CheckpointError(f"{path}: no static anchors or coefficient scale in the weights")
         try:
-            net = AnchDriveNet(cfg, anchors)
+            net = AnchDriveNet(cfg, anchors, scale)
         except ValueError as exc:
             raise CheckpointError(f"{path}: {exc}") from None
-        load_state(path, net, data["state_dict"])
-        return cls(net, device=device, denoising_steps=denoising_steps, seed=seed, command_provider=command_provider)
+        load_state(path, net, state)
+        return cls(net, device=device, denoising_steps=denoising_steps, seed=seed, command_provider=command_provider,
+                   inference_t=inference_t)
 
     def config_dict(self) -> dict:
         return to_dict(self.config)
+
+    def _static_anchor_poses(self) -> np.ndarray:
+        """The static anchors as poses at 10 m/s (for figures; at inference they adapt to the t0 speed)."""
+        coeffs = self.net.static_anchors.detach().cpu()
+        return TrajectoryBasis().poses(coeffs, torch.full((len(coeffs),), 10.0)).numpy().astype(np.float64)
 
     def _batch(self, scenes: list[Scene]) -> dict[str, torch.Tensor]:
         feats = []
@@ -99,17 +149,63 @@ class AnchDrivePolicy:
             feats.append(self.features(obs))
         return {k: v.to(self.device) for k, v in collate(feats).items()}
 
+    def noise(self, scenes: list[Scene]) -> torch.Tensor:
+        """(B, M, 4, 2) standard normal draws, one seeded generator per scene."""
+        m = len(self.net.anchor_sources)
+        out = [torch.randn((m, COEFFS, 2), generator=torch.Generator().manual_seed(scene_noise_seed(s.scene_id,
+                                                                                                    self.seed)))
+               for s in scenes]
+        return torch.stack(out).to(self.device)
+
     @torch.inference_mode()
     def propose_batch(self, scenes: list[Scene]) -> list[Proposals]:
         if not scenes:
             return []
-        batch = self._batch(scenes)
-        gen = torch.Generator(device=self.device).manual_seed(self.seed)
-        traj, scores, anchors = self.net.sample(batch, self.denoising_steps, gen)
-        traj, scores, anchors = traj.cpu().numpy(), scores.cpu().numpy(), anchors.cpu().numpy()
+        out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t)
+        poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
+        selection = out.selection.cpu().numpy()
+        sub = None if out.subscores is None else out.subscores.cpu().numpy()
+        forecasts = self._forecasts(out.context, scenes)
         src = self.net.anchor_sources
-        return [Proposals(traj[i].astype(np.float64), scores[i].astype(np.float64), anchors[i].astype(np.float64), src)
+        return [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64), anchors[i].astype(np.float64),
+                          src, selection[i].astype(np.float64),
+                          None if sub is None else {n: sub[i, :, j].astype(np.float64)
+                                                    for j, n in enumerate(SUBSCORE_NAMES)},
+                          forecasts[i])
                 for i in range(len(scenes))]
 
     def propose(self, scene: Scene) -> Proposals:
         return self.propose_batch([scene])[0]
+
+    def _forecasts(self, ctx: Context, scenes: list[Scene]) -> list[AgentForecast | None]:
+        """The forecast head's modes at 0.1 s: positions from the basis at every step, headings
+        interpolated between the 8 pose headings (the analytic-velocity rule of `basis`)."""
+        fc: Forecast | None = ctx.forecast
+        if fc is None:
+            return [None] * len(scenes)
+        agents: AgentState = fc.agents
+        coeffs = self.net.norm.denormalise(fc.coeffs_n)                                 # (B, N, K, 4, 2)
+        local = torch.einsum("tj,bnkjd->bnktd", self._dense_pos, coeffs)
+        local[..., 0] += agents.speed_mps[..., None, None] * self._dense_t
+        xy = agents.to_ego(local).cpu().numpy()
+        pose_heading = self.net.basis.poses(coeffs, agents.speed_mps[..., None])[..., 2]  # (B, N, K, 8)
+        pose_heading = (pose_heading + agents.heading_rad[..., None, None]).cpu().numpy()
+        h0 = np.broadcast_to(agents.heading_rad.cpu().numpy()[..., None, None], pose_heading.shape[:-1] + (1,))
+        knots = np.unwrap(np.concatenate([h0, pose_heading], axis=-1), axis=-1)
+        t_knots = np.concatenate([[0.0], POSE_TIMES_S])
+        heading = _interp_last_axis(self._dense_t.numpy(), t_knots, knots)
+        probs = fc.probs.cpu().numpy()
+        out = []
+        for i, scene in enumerate(scenes):
+            rows = self.features.object_order(scene)
+            n = len(rows)
+            out.append(AgentForecast(rows, xy[i, :n].astype(np.float64), heading[i, :n].astype(np.float64),
+                                     probs[i, :n].astype(np.float64)))
+        return out
+
+
+def _interp_last_axis(t: np.ndarray, t_knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Piecewise-linear interpolation of `values` (..., len(t_knots)) at times `t` along the last axis."""
+    j = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(t_knots) - 2)
+    w = (t - t_knots[j]) / (t_knots[j + 1] - t_knots[j])
+    return values[..., j] * (1 - w) + values[..., j + 1] * w

@@ -29,16 +29,20 @@ from tqdm import tqdm
 from hybridplan.config import ConfigError, load_config, to_dict
 from hybridplan.data.cache import SampleRow, SceneCache
 from hybridplan.data.commonroad import DataError
-from hybridplan.model.anchors import kmeans_static_anchors
+from hybridplan.model.anchors import coefficient_scale, kmeans_static_anchors
 from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_state, save_checkpoint
 from hybridplan.model.config import FeatureConfig, ModelConfig
-from hybridplan.model.features import FEATURE_KEYS, TARGET_KEYS, FeatureExtractor
-from hybridplan.model.metrics import constant_velocity_plan, plan_metrics
-from hybridplan.model.network import AnchDriveNet
+from hybridplan.model.features import FEATURE_KEYS, TARGET_KEYS, FeatureExtractor, mirror_batch
+from hybridplan.model.metrics import constant_velocity_plan, forecast_metrics, jerk_proxy, plan_metrics
+from hybridplan.model.network import EGO_SPEED_INDEX, AnchDriveNet
+from hybridplan.model.targets import build_subscore_targets, target_cache_path
 
-FEATURE_CACHE_VERSION = 1
+FEATURE_CACHE_VERSION = 2
+VAL_METRICS = ("ade_m", "fde_m", "min_fde_m", "collision_rate", "top_is_oracle", "jerk_proxy_top",
+               "forecast_min_ade_m", "subscore_bce")
 LOG_COLUMNS = ["epoch", "step", "lr", "train_loss", "train_traj", "train_score", "train_dyn_wta", "train_dyn_all",
-               "val_ade_m", "val_fde_m", "val_min_fde_m", "val_collision_rate", "epoch_s"]
+               "train_forecast", "train_subscore", *[f"val_{m}" for m in VAL_METRICS], "epoch_s"]
+EARLY_STOP_METRIC = "val_ade_m"
 
 _worker: dict = {}
 
@@ -129,23 +133,46 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str,
 @torch.no_grad()
 def evaluate(net: AnchDriveNet, data: dict[str, torch.Tensor], device: torch.device, steps: int,
              seed: int = 0, batch_size: int = 256) -> dict[str, float]:
-    """Top-scored-mode ADE/FDE, min-over-modes FDE and collision rate over a feature tensor dict."""
+    """Val figures of the top mode (chosen as the model chooses it): ADE, FDE at 4 s, collision rate,
+    jerk proxy, how often it is the oracle mode (the mode closest to the human future); min-over-modes
+    FDE; the forecasts' min-over-modes ADE; the sub-score head's cross-entropy where targets exist."""
+    from hybridplan.model.heads import subscore_loss
+
     was_training = net.training
     net.eval()
-    sums = {"ade_m": 0.0, "fde_m": 0.0, "min_fde_m": 0.0, "collision": 0.0}
+    sums: dict[str, float] = {}
     n = len(data["command"])
+    gen = torch.Generator().manual_seed(seed)
     for i in range(0, n, batch_size):
         batch = to_device({k: v[i:i + batch_size] for k, v in data.items()}, device)
-        gen = torch.Generator(device=device).manual_seed(seed)
-        traj, scores, _ = net.sample(batch, steps, gen)
-        top = traj[torch.arange(len(traj), device=device), scores.argmax(dim=1)]
-        m = plan_metrics(top, traj[..., :2], batch)
-        for k in sums:
-            sums[k] += float(m[k].float().sum())
+        b = len(batch["command"])
+        noise = torch.randn((b, len(net.anchor_sources), 4, 2), generator=gen).to(device)
+        out = net.sample(batch, steps, noise)
+        top = out.selection.argmax(dim=1)
+        rows = torch.arange(b, device=device)
+        plan = out.poses[rows, top]
+        m = plan_metrics(plan, out.poses[..., :2], batch)
+        gt = batch["future_xyh"][..., :2]
+        oracle = (out.poses[..., :2] - gt[:, None]).norm(dim=-1).mean(-1).argmin(dim=1)
+        add = {"ade_m": m["ade_m"].sum(), "fde_m": m["fde_m"].sum(), "min_fde_m": m["min_fde_m"].sum(),
+               "collision_rate": m["collision"].float().sum(), "top_is_oracle": (top == oracle).float().sum(),
+               "jerk_sq": (jerk_proxy(plan[..., :2], reduce=False) ** 2).sum()}
+        if out.forecast is not None:
+            f = forecast_metrics(out.forecast.xy_m, out.forecast.probs, batch["agent_boxes"], batch["objects_mask"])
+            add["forecast_ade_sum"], add["forecast_count"] = f["min_ade_sum"], f["count"]
+        if out.subscores is not None and "cand_xy" in batch:
+            logits = net.subscore_logits(out.context, batch["cand_xy"])
+            add["subscore_bce"] = subscore_loss(logits, batch["cand_scores"], batch["cand_mask"].float()) * b
+        for k, v in add.items():
+            sums[k] = sums.get(k, 0.0) + float(v)
     net.train(was_training)
-    out = {k: v / max(n, 1) for k, v in sums.items()}
-    out["collision_rate"] = out.pop("collision")
-    return out
+    out_m = {k: sums[k] / max(n, 1) for k in ("ade_m", "fde_m", "min_fde_m", "collision_rate", "top_is_oracle")}
+    out_m["jerk_proxy_top"] = math.sqrt(sums["jerk_sq"] / max(n, 1) / 6)
+    if "forecast_count" in sums:
+        out_m["forecast_min_ade_m"] = sums["forecast_ade_sum"] / max(sums["forecast_count"], 1.0)
+    if "subscore_bce" in sums:
+        out_m["subscore_bce"] = sums["subscore_bce"] / max(n, 1)
+    return out_m
 
 
 def baseline_metrics(data: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -167,11 +194,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="hybridplan train", description="Train the AnchDrive model.")
     p.add_argument("--config", required=True, help="model config YAML (configs/model/*.yaml)")
     p.add_argument("--data", required=True, help="dataset cache folder (hybridplan data build)")
-    p.add_argument("--out", default="runs/anchdrive", help="output folder: checkpoint.pt, train_log.csv")
-    p.add_argument("--resume", help="checkpoint to resume from (its static anchors and state)")
+    p.add_argument("--out", default="runs/anchdrive", help="output folder: checkpoint.pt, best.pt, train_log.csv")
+    p.add_argument("--resume", help="checkpoint to resume from (its anchors, scale and state)")
     p.add_argument("--epochs", type=int, help="override train.epochs")
     p.add_argument("--max-samples", type=int, help="override train.max_samples")
-    p.add_argument("--features", help="feature tensor cache folder (default OUT/features)")
+    p.add_argument("--features", help="feature and sub-score target cache folder (default OUT/features)")
+    p.add_argument("--scoring-config", help="scoring config for the sub-score targets (default configs/scoring.yaml)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("overrides", nargs="*", help="config overrides key=value, e.g. train.lr=5e-4")
     return p.parse_args(argv)
@@ -193,136 +221,206 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def _run(args: argparse.Namespace) -> int:
+class _Dist:
+    """The process group of a torchrun launch (world 1 without one)."""
+
+    def __init__(self):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.cuda = torch.cuda.is_available()
+        if self.world > 1:
+            dist.init_process_group(backend="nccl" if self.cuda else "gloo")
+        self.device = torch.device(f"cuda:{self.local_rank}" if self.cuda else "cpu")
+        if self.cuda:
+            torch.cuda.set_device(self.device)
+        self.main = self.rank == 0
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            dist.barrier()
+
+    def close(self) -> None:
+        if self.world > 1:
+            dist.destroy_process_group()
+
+
+def _config(args: argparse.Namespace) -> ModelConfig:
     overrides = list(args.overrides)
     if args.epochs is not None:
         overrides.append(f"train.epochs={args.epochs}")
     if args.max_samples is not None:
         overrides.append(f"train.max_samples={args.max_samples}")
-    cfg = load_config(ModelConfig, args.config, overrides)
+    return load_config(ModelConfig, args.config, overrides)
+
+
+def _anchors(cfg: ModelConfig, train_data: dict[str, torch.Tensor], resume: dict | None):
+    """Static anchors (K, 4, 2), the coefficient scale (4, 2) and the sub-score vocabulary (V, 4, 2):
+    from the resumed checkpoint, else from the training split's human futures."""
+    future = train_data["future_xyh"].numpy()
+    speed = np.maximum(train_data["ego"][:, EGO_SPEED_INDEX].numpy() * 10.0, 0.0)
+    vocabulary = kmeans_static_anchors(future, speed, cfg.subscores.vocabulary, cfg.anchors.kmeans_seed)
+    if resume is not None:
+        anchors, scale = resume["state_dict"]["static_anchors"], resume["state_dict"]["norm.scale"]
+        if anchors.shape[0] != cfg.anchors.num_static:
+            raise CheckpointError(f"resume: {anchors.shape[0]} static anchors, config asks for {cfg.anchors.num_static}")
+        return anchors, scale, vocabulary
+    anchors = kmeans_static_anchors(future, speed, cfg.anchors.num_static, cfg.anchors.kmeans_seed)
+    scale = coefficient_scale(future, speed, anchors, cfg.norm.coverage_quantile, cfg.norm.margin)
+    return torch.from_numpy(anchors), torch.from_numpy(scale), vocabulary
+
+
+def _prepare_data(args, cfg: ModelConfig, d: _Dist, progress: bool):
+    """Feature (and, with the sub-score head, target) tensors of the train and val rows, built by rank 0."""
     tc = cfg.train
-
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    cuda = torch.cuda.is_available()
-    if world > 1:
-        dist.init_process_group(backend="nccl" if cuda else "gloo")
-    device = torch.device(f"cuda:{local_rank}" if cuda else "cpu")
-    if cuda:
-        torch.cuda.set_device(device)
-    torch.set_num_threads(tc.threads or max(1, (os.cpu_count() or 1) // world))
-    torch.set_flush_denormal(True)
-    main_rank = rank == 0
-    progress = main_rank and not args.no_progress
-
-    out = Path(args.out)
-    features_dir = Path(args.features) if args.features else out / "features"
+    features_dir = Path(args.features) if args.features else Path(args.out) / "features"
     cache = SceneCache(args.data)
     train_rows = _select_rows(cache.split("train"), tc.max_samples, tc.seed)
     val_rows = _select_rows(cache.split("val"), tc.max_val_samples, tc.seed)
-    train_path = feature_cache_path(features_dir, "train", train_rows, cfg.features)
-    val_path = feature_cache_path(features_dir, "val", val_rows, cfg.features)
-    val_data = None
-    if main_rank:
-        train_data = build_features(cache, train_rows, cfg.features, train_path, tc.feature_workers, progress,
-                                    "train features")
-        val_data = build_features(cache, val_rows, cfg.features, val_path, tc.feature_workers, progress,
-                                  "val features")
-    if world > 1:
-        dist.barrier()
-    if not main_rank:
-        train_data = torch.load(train_path, weights_only=True)
+    if not train_rows or not val_rows:
+        raise DataError(f"{args.data}: {len(train_rows)} train and {len(val_rows)} val samples; both are needed")
+    paths = {split: feature_cache_path(features_dir, split, rows, cfg.features)
+             for split, rows in (("train", train_rows), ("val", val_rows))}
+    data = {}
+    if d.main:
+        for split, rows in (("train", train_rows), ("val", val_rows)):
+            data[split] = build_features(cache, rows, cfg.features, paths[split], tc.feature_workers, progress,
+                                         f"{split} features")
+    d.barrier()
+    if not d.main:
+        data["train"] = torch.load(paths["train"], weights_only=True)
+    return cache, features_dir, train_rows, val_rows, data
 
-    start_epoch, step = 0, 0
+
+def _add_subscore_targets(args, cfg, d: _Dist, cache, features_dir, rows_by_split, data, vocabulary, progress):
+    """Join the cached sub-score targets to the feature tensors (computed by rank 0 on first use)."""
+    paths = {split: target_cache_path(features_dir, split, rows, vocabulary, args.scoring_config)
+             for split, rows in rows_by_split.items()}
+    if d.main:
+        for split, rows in rows_by_split.items():
+            data[split].update(build_subscore_targets(cache, rows, vocabulary, paths[split],
+                                                      cfg.train.feature_workers, args.scoring_config, progress,
+                                                      f"{split} sub-score targets"))
+    d.barrier()
+    if not d.main:
+        data["train"].update(torch.load(paths["train"], weights_only=True))
+
+
+def _log_row(path: Path, row: dict) -> None:
+    with open(path, "a", newline="") as fh:
+        csv.writer(fh).writerow(["" if row.get(c) is None else (f"{row[c]:.6g}" if isinstance(row[c], float) else row[c])
+                                 for c in LOG_COLUMNS])
+
+
+def _run(args: argparse.Namespace) -> int:
+    cfg = _config(args)
+    tc = cfg.train
+    d = _Dist()
+    torch.set_num_threads(tc.threads or max(1, (os.cpu_count() or 1) // d.world))
+    torch.set_flush_denormal(True)
+    progress = d.main and not args.no_progress
+    out = Path(args.out)
+    cache, features_dir, train_rows, val_rows, data = _prepare_data(args, cfg, d, progress)
     resume = load_checkpoint(args.resume, "anchdrive") if args.resume else None
-    if resume is not None:
-        anchors = resume["static_anchors_xyh"]
-        if anchors.shape[0] != cfg.anchors.num_static:
-            raise CheckpointError(f"{args.resume}: {anchors.shape[0]} static anchors, config asks for "
-                                  f"{cfg.anchors.num_static}")
-    else:
-        anchors = torch.from_numpy(kmeans_static_anchors(train_data["future_xyh"].numpy(), cfg.anchors.num_static,
-                                                         cfg.anchors.kmeans_seed))
+    anchors, scale, vocabulary = _anchors(cfg, data["train"], resume)
+    if cfg.subscores.enabled:
+        rows = {"train": train_rows, "val": val_rows} if d.main else {"train": train_rows}
+        _add_subscore_targets(args, cfg, d, cache, features_dir, rows, data, vocabulary, progress)
+
     torch.manual_seed(tc.seed)
-    net = AnchDriveNet(cfg, anchors).to(device)
+    net = AnchDriveNet(cfg, anchors, scale).to(d.device)
     opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    start_epoch, step, best, stale = 0, 0, math.inf, 0
     if resume is not None:
         load_state(args.resume, net, resume["state_dict"])
         if "optimizer" in resume:
             opt.load_state_dict(resume["optimizer"])
-        start_epoch = int(resume.get("epoch", -1)) + 1
-        step = int(resume.get("step", 0))
-    torch.manual_seed(tc.seed * 7919 + rank + start_epoch)
-    model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[local_rank] if cuda else None) \
-        if world > 1 else net
+        start_epoch, step = int(resume.get("epoch", -1)) + 1, int(resume.get("step", 0))
+        best, stale = float(resume.get("best", math.inf)), int(resume.get("stale", 0))
+    torch.manual_seed(tc.seed * 7919 + d.rank + start_epoch)
+    model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[d.local_rank] if d.cuda else None) \
+        if d.world > 1 else net
 
-    dataset = BatchDataset(train_data)
-    n_batches = len(epoch_batches(len(dataset), tc.batch_size, tc.seed, 0, rank, world))
-    total_steps = n_batches * tc.epochs
+    dataset = BatchDataset(data["train"])
+    total_steps = len(epoch_batches(len(dataset), tc.batch_size, tc.seed, 0, d.rank, d.world)) * tc.epochs
     log_path = out / "train_log.csv"
     cv = None
-    if main_rank:
+    if d.main:
         out.mkdir(parents=True, exist_ok=True)
         if not (resume is not None and log_path.is_file()):
             with open(log_path, "w", newline="") as fh:
                 csv.writer(fh).writerow(LOG_COLUMNS)
-        cv = baseline_metrics(val_data)
+        cv = baseline_metrics(data["val"])
         print(f"train {len(train_rows)} samples, val {len(val_rows)}; params "
-              f"{sum(p.numel() for p in net.parameters())}; world {world}; device {device}", flush=True)
+              f"{sum(p.numel() for p in net.parameters())}; world {d.world}; device {d.device}", flush=True)
         print(f"constant velocity on val: {json.dumps(cv)}", flush=True)
-
+    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + d.rank)
     metrics: dict[str, float] = {}
     for epoch in range(start_epoch, tc.epochs):
         t_epoch = time.perf_counter()
-        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed, epoch, rank, world)
-        loader = torch.utils.data.DataLoader(dataset, batch_size=None, sampler=batches, num_workers=tc.num_workers)
-        model.train()
-        sums: dict[str, float] = {}
-        bar = tqdm(loader, total=len(batches), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not progress,
-                   mininterval=10)
-        for batch in bar:
-            for group in opt.param_groups:
-                group["lr"] = tc.lr * lr_factor(step, tc.warmup_steps, total_steps)
-            loss, parts = model(to_device(batch, device))
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), tc.grad_clip)
-            opt.step()
-            step += 1
-            sums["loss"] = sums.get("loss", 0.0) + float(loss.detach())
-            for k, v in parts.items():
-                sums[k] = sums.get(k, 0.0) + float(v)
-            if progress:
-                bar.set_postfix(loss=f"{float(loss.detach()):.3f}", refresh=False)
-        means = {k: v / len(batches) for k, v in sums.items()}
+        means, step = _train_epoch(model, net, opt, dataset, cfg, epoch, step, total_steps, d, flip_gen, progress)
         validate = (epoch + 1) % tc.val_every_epochs == 0 or epoch + 1 == tc.epochs
-        if main_rank:
-            metrics = evaluate(net, val_data, device, cfg.diffusion.denoising_steps, tc.seed) if validate else {}
+        stop = False
+        if d.main:
+            metrics = evaluate(net, data["val"], d.device, cfg.diffusion.denoising_steps, tc.seed) if validate else {}
             row = {"epoch": epoch + 1, "step": step, "lr": opt.param_groups[0]["lr"],
-                   "train_loss": means.get("loss"), "train_traj": means.get("traj"),
-                   "train_score": means.get("score"), "train_dyn_wta": means.get("dyn_wta"),
-                   "train_dyn_all": means.get("dyn_all"), "epoch_s": time.perf_counter() - t_epoch,
+                   **{f"train_{k}": v for k, v in means.items()}, "epoch_s": time.perf_counter() - t_epoch,
                    **{f"val_{k}": v for k, v in metrics.items()}}
-            with open(log_path, "a", newline="") as fh:
-                csv.writer(fh).writerow(["" if row.get(c) is None else
-                                         (f"{row[c]:.6g}" if isinstance(row[c], float) else row[c])
-                                         for c in LOG_COLUMNS])
+            _log_row(log_path, row)
             print(f"epoch {epoch + 1}: " + json.dumps({k: round(v, 4) if isinstance(v, float) else v
                                                        for k, v in row.items()}), flush=True)
+            improved = validate and row[EARLY_STOP_METRIC] < best
+            if validate:
+                best, stale = (row[EARLY_STOP_METRIC], 0) if improved else (best, stale + 1)
+            extra = dict(epoch=epoch, step=step, val_metrics=metrics, cv_val_metrics=cv, best=best, stale=stale,
+                         train_samples=len(train_rows), val_samples=len(val_rows))
             save_checkpoint(out / "checkpoint.pt", "anchdrive", to_dict(cfg), net.state_dict(),
-                            static_anchors_xyh=net.static_anchors.cpu(), epoch=epoch, step=step,
-                            optimizer=opt.state_dict(), val_metrics=metrics, cv_val_metrics=cv,
-                            train_samples=len(train_rows), val_samples=len(val_rows))
-        if world > 1:
-            dist.barrier()
-    if main_rank:
-        (out / "val_metrics.json").write_text(json.dumps({"model": metrics, "constant_velocity": cv,
-                                                          "val_samples": len(val_rows),
-                                                          "train_samples": len(train_rows)}, indent=1))
-    if world > 1:
-        dist.destroy_process_group()
+                            optimizer=opt.state_dict(), **extra)
+            if improved:
+                save_checkpoint(out / "best.pt", "anchdrive", to_dict(cfg), net.state_dict(), **extra)
+                (out / "val_metrics.json").write_text(json.dumps(
+                    {"model": metrics, "epoch": epoch + 1, "constant_velocity": cv, "val_samples": len(val_rows),
+                     "train_samples": len(train_rows)}, indent=1))
+            stop = tc.patience is not None and stale >= tc.patience
+            if stop:
+                print(f"early stop after epoch {epoch + 1}: {EARLY_STOP_METRIC} has not improved for {stale} "
+                      f"validations (best {best:.4f})", flush=True)
+        if d.world > 1:
+            flag = torch.tensor([int(stop)], device=d.device)
+            dist.broadcast(flag, 0)
+            stop = bool(flag.item())
+        if stop:
+            break
+    d.close()
     return 0
+
+
+def _train_epoch(model, net, opt, dataset, cfg: ModelConfig, epoch: int, step: int, total_steps: int, d: _Dist,
+                 flip_gen: torch.Generator, progress: bool) -> tuple[dict[str, float], int]:
+    """One pass over this rank's shard of the training set; returns the mean loss parts and the step."""
+    tc = cfg.train
+    batches = epoch_batches(len(dataset), tc.batch_size, tc.seed, epoch, d.rank, d.world)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=None, sampler=batches, num_workers=tc.num_workers)
+    model.train()
+    sums: dict[str, float] = {}
+    bar = tqdm(loader, total=len(batches), desc=f"epoch {epoch + 1}/{tc.epochs}", disable=not progress,
+               mininterval=10)
+    for batch in bar:
+        for group in opt.param_groups:
+            group["lr"] = tc.lr * lr_factor(step, tc.warmup_steps, total_steps)
+        flip = torch.rand(len(batch["command"]), generator=flip_gen) < tc.mirror_prob
+        loss, parts = model(to_device(mirror_batch(batch, flip), d.device))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), tc.grad_clip)
+        opt.step()
+        step += 1
+        sums["loss"] = sums.get("loss", 0.0) + float(loss.detach())
+        for k, v in parts.items():
+            sums[k] = sums.get(k, 0.0) + float(v)
+        if progress:
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}", refresh=False)
+    return {k: v / len(batches) for k, v in sums.items()}, step
 
 
 if __name__ == "__main__":

@@ -1,43 +1,47 @@
 import numpy as np
 import torch
 
-from hybridplan.model.anchors import headings_from_points, kmeans_static_anchors
+from hybridplan.model.anchors import coefficient_scale, kmeans_static_anchors
+from hybridplan.model.basis import POSE_TIMES_S, residual_coefficients
 from hybridplan.model.diffusion import DDIMScheduler
 
 
-def test_static_anchors_are_kmeans_centres():
+def _futures():
     rng = np.random.default_rng(0)
-    t = np.arange(1, 9) * 0.5
-    speeds = np.concatenate([rng.normal(3, 0.3, 100), rng.normal(10, 0.5, 100), rng.normal(15, 0.5, 100)])
+    t = POSE_TIMES_S
+    speeds = rng.uniform(2, 20, 300)
     fut = np.zeros((300, 8, 3))
-    fut[..., 0] = speeds[:, None] * t
+    accel = np.concatenate([np.full(100, -1.0), np.zeros(100), np.full(100, 1.0)])
+    fut[..., 0] = speeds[:, None] * t + 0.5 * accel[:, None] * t ** 2
     fut[200:, :, 1] = 0.3 * t ** 2
-    anchors = kmeans_static_anchors(fut, 3, seed=0)
-    assert anchors.shape == (3, 8, 3)
-    flat = fut[..., :2].reshape(300, -1)
-    centres = anchors[..., :2].reshape(3, -1)
+    return fut, speeds
+
+
+def test_static_anchors_are_kmeans_centres_of_residuals():
+    fut, speeds = _futures()
+    anchors = kmeans_static_anchors(fut, speeds, 3, seed=0)
+    assert anchors.shape == (3, 4, 2)
+    flat = residual_coefficients(fut[..., :2], speeds).reshape(300, -1)
+    centres = anchors.reshape(3, -1)
     nearest = np.argmin(((flat[:, None] - centres[None]) ** 2).sum(-1), axis=1)
     for k in range(3):
         assert np.allclose(centres[k], flat[nearest == k].mean(0), atol=1e-4)
-    assert np.array_equal(anchors, kmeans_static_anchors(fut, 3, seed=0))
-    assert np.allclose(anchors[..., 2], headings_from_points(anchors[..., :2]), atol=1e-6)
+    assert sorted(np.bincount(nearest).tolist()) == [100, 100, 100], "the speed is factored out: 3 manoeuvres"
+    assert np.array_equal(anchors, kmeans_static_anchors(fut, speeds, 3, seed=0))
 
 
-def test_headings_from_points():
-    t = np.arange(1, 9, dtype=float)
-    straight = np.stack([t, 0 * t], -1)
-    assert np.allclose(headings_from_points(straight), 0)
-    left = np.stack([t, 0.2 * t ** 2], -1)
-    h = headings_from_points(left)
-    assert np.all(np.diff(h) > 0) and h[-1] > 0.5
-    standing = np.zeros((8, 2))
-    assert np.allclose(headings_from_points(standing), 0)
+def test_coefficient_scale_covers_every_anchor():
+    fut, speeds = _futures()
+    anchors = kmeans_static_anchors(fut, speeds, 3, seed=0)
+    scale = coefficient_scale(fut, speeds, anchors * 5.0, 0.5, 1.1)
+    assert np.all(np.abs(anchors * 5.0) <= scale / 1.1 * (1 + 1e-5))
 
 
 def test_ddim_schedule_and_step():
     s = DDIMScheduler(1000, 1e-4, 0.02)
     assert s.inference_timesteps(8, 2) == [8, 4]
     assert s.inference_timesteps(8, 1) == [8]
+    assert s.inference_timesteps(0, 1) == [0]
     assert len(s.inference_timesteps(8, 5)) == 5
     a = s.alphas_cumprod
     assert torch.all(a[1:] < a[:-1]) and abs(float(a[0]) - (1 - 1e-4)) < 1e-7

@@ -13,7 +13,7 @@ TINY_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "model" / "tiny.
 
 
 def _save(policy: AnchDrivePolicy, path: Path, **over):
-    payload = dict(static_anchors_xyh=policy.net.static_anchors, epoch=0, step=1)
+    payload = dict(epoch=0, step=1)
     payload.update(over)
     save_checkpoint(path, "anchdrive", to_dict(policy.config), policy.net.state_dict(), **payload)
 
@@ -28,7 +28,7 @@ def test_round_trip(tmp_path, scenes):
     assert np.allclose(pa.trajectories_xyh, pb.trajectories_xyh, atol=1e-6)
     assert np.allclose(pa.scores, pb.scores, atol=1e-7)
     data = torch.load(tmp_path / "m.pt", weights_only=True)
-    assert data["format_version"] == 1 and isinstance(data["config_json"], str)
+    assert data["format_version"] == 2 and isinstance(data["config_json"], str)
 
 
 def test_corrupt_file_names_it(tmp_path):
@@ -50,12 +50,12 @@ def test_mismatched_checkpoint(tmp_path):
     policy = AnchDrivePolicy.from_config(TINY_CONFIG)
     state = policy.net.state_dict()
     state["bev_pos"] = torch.zeros(1, 3, 3)
-    save_checkpoint(tmp_path / "shape.pt", "anchdrive", to_dict(policy.config), state,
-                    static_anchors_xyh=policy.net.static_anchors)
+    save_checkpoint(tmp_path / "shape.pt", "anchdrive", to_dict(policy.config), state)
     with pytest.raises(CheckpointError, match="shape.pt.*do not fit"):
         AnchDrivePolicy.from_checkpoint(tmp_path / "shape.pt")
-    _save(policy, tmp_path / "anchors.pt", static_anchors_xyh=torch.zeros(9, 8, 3))
-    with pytest.raises(CheckpointError, match="anchors.pt"):
+    state = dict(policy.net.state_dict(), static_anchors=torch.zeros(9, 8, 3))
+    save_checkpoint(tmp_path / "anchors.pt", "anchdrive", to_dict(policy.config), state)
+    with pytest.raises(CheckpointError, match="anchors.pt.*static anchors"):
         AnchDrivePolicy.from_checkpoint(tmp_path / "anchors.pt")
     _save(policy, tmp_path / "kind.pt")
     with pytest.raises(CheckpointError, match="kind.pt.*'anchdrive'"):

@@ -45,8 +45,28 @@ def test_agent_box_lands_in_raster(scenes):
     inside = (np.abs(scene.agents.xy_m[:, 1]) < 20) & (scene.agents.xy_m[:, 0] > -10) & (scene.agents.xy_m[:, 0] < 40)
     xy = scene.agents.xy_m[np.argmax(inside)]
     u, v = np.floor(r.to_pixels(xy) + 0.5).astype(int)
-    assert f.raster[4, v, u] == 255
-    assert f.raster[4].sum() < f.raster[0].sum() or f.raster[0].sum() == 0
+    box = RASTER_CHANNELS.index("agent_box")
+    assert f.raster[box, v, u] == 255
+    assert f.raster[box].sum() < f.raster[0].sum() or f.raster[0].sum() == 0
+
+
+def test_light_state_in_raster_and_map_tokens():
+    from hybridplan.data.synthetic import red_light, straight_road
+    from hybridplan.model.features import LIGHT_VALUE, NO_LIGHT
+    from hybridplan.scene import LightState
+
+    fx = FeatureExtractor(FeatureConfig())
+    channel = RASTER_CHANNELS.index("stop_line_light")
+    for state in (LightState.RED, LightState.GREEN):
+        f = fx(red_light(state=state).observation())
+        assert f.raster[channel].max() == LIGHT_VALUE[state], "the stop line is drawn with its light's state"
+        stop = f.map_mask & (f.map_type == PolylineType.STOP_LINE)
+        assert stop.any() and np.all(f.map_light[stop] == int(state))
+        centre = f.map_mask & (f.map_type == PolylineType.CENTERLINE)
+        assert int(state) in f.map_light[centre], "the governed lane's tokens carry the state"
+        assert NO_LIGHT in f.map_light[centre], "ungoverned lanes carry none"
+    plain = fx(straight_road().observation())
+    assert np.all(plain.map_light == NO_LIGHT) and plain.raster[channel].max() == 0
 
 
 def test_resample_polylines_spacing():

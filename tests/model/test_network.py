@@ -1,3 +1,4 @@
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -7,8 +8,10 @@ import torch
 from hybridplan.config import load_config, read_yaml
 from hybridplan.model import AnchDrivePolicy, Proposals
 from hybridplan.model.config import ModelConfig
-from hybridplan.model.features import FeatureExtractor, collate
+from hybridplan.model.features import FeatureExtractor, collate, mirror_batch
+from hybridplan.model.heads import SUBSCORE_NAMES
 from hybridplan.model.network import AnchDriveNet
+from hybridplan.scene import Agents, Command, EgoState, Lane, MapData, Scene
 
 TINY_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "model" / "tiny.yaml"
 
@@ -25,9 +28,7 @@ def _batch(cfg, scenes, n):
 
 def _net(cfg, scenes):
     torch.manual_seed(0)
-    fut = np.stack([s.truth.ego_future_xyh for s in scenes]).astype(np.float32)
-    from hybridplan.model.anchors import kmeans_static_anchors
-    return AnchDriveNet(cfg, torch.from_numpy(kmeans_static_anchors(fut, cfg.anchors.num_static)))
+    return AnchDrivePolicy.from_config(cfg).net.train()
 
 
 def test_proposal_shapes_and_sources(scenes):
@@ -39,7 +40,8 @@ def test_proposal_shapes_and_sources(scenes):
     assert props.trajectories_xyh.shape == (m, 8, 3) and props.anchors_xyh.shape == (m, 8, 3)
     assert props.scores.shape == (m,) and np.all((props.scores >= 0) & (props.scores <= 1))
     assert props.anchor_source == ("static",) * cfg.anchors.num_static + ("bev", "objects", "map", "command")
-    assert np.allclose(props.anchors_xyh[:cfg.anchors.num_static], policy.static_anchors_xyh)
+    assert set(props.subscores) == set(SUBSCORE_NAMES) and all(v.shape == (m,) for v in props.subscores.values())
+    assert props.best_index == int(np.argmax(props.selection))
 
 
 def test_ablation_switches(scenes):
@@ -48,9 +50,12 @@ def test_ablation_switches(scenes):
     assert p.anchor_source == ("static",) * 4 and static_only.net.dynamic is None
     two = AnchDrivePolicy.from_config(_tiny(**{"anchors.dynamic_heads": "[map, bev]", "anchors.num_static": 6}))
     assert two.propose(scenes[0]).anchor_source == ("static",) * 6 + ("bev", "map")
+    bare = AnchDrivePolicy.from_config(_tiny(**{"forecast.enabled": "false", "subscores.enabled": "false"}))
+    p = bare.propose(scenes[0])
+    assert p.forecast is None and p.subscores is None and np.array_equal(p.selection, p.scores)
 
 
-def test_inference_deterministic(scenes):
+def test_deterministic_per_scene_and_seed_fresh_across_scenes(scenes):
     policy = AnchDrivePolicy.from_config(_tiny(), seed=3)
     a = policy.propose(scenes[1])
     b = policy.propose(scenes[1])
@@ -59,9 +64,34 @@ def test_inference_deterministic(scenes):
     assert np.allclose(batch[1].trajectories_xyh, a.trajectories_xyh, atol=1e-5)
     other = AnchDrivePolicy.from_config(_tiny(), seed=4).propose(scenes[1])
     assert not np.allclose(other.trajectories_xyh, a.trajectories_xyh)
+    n0, n1 = policy.noise([scenes[0], scenes[1]])
+    assert not torch.allclose(n0, n1), "each scene gets its own noise draw"
     for steps in range(1, 6):
         p = AnchDrivePolicy.from_config(_tiny(), denoising_steps=steps).propose(scenes[1])
         assert np.all(np.isfinite(p.trajectories_xyh))
+
+
+def test_untrained_refinement_is_the_identity(scenes):
+    """Zero-initialised offsets: without noise the refined candidates are exactly the anchors."""
+    policy = AnchDrivePolicy.from_config(_tiny(), inference_t=8)
+    batch = policy._batch([scenes[0], scenes[2]])
+    out = policy.net.sample(batch, 2, noise_n=None)
+    assert torch.allclose(out.poses, out.anchors, atol=1e-4)
+    ctx = policy.net.encode(batch)
+    x = torch.randn(2, 8, 4, 2) * 0.3
+    t = torch.tensor([0, 0])
+    for layer_out in policy.net.decode(ctx, x, t):
+        assert torch.allclose(layer_out.coeffs_n, x / policy.net.scheduler.alpha_bar(t, x).sqrt(), atol=1e-6)
+
+
+def test_straight_anchor_stays_straight(scenes):
+    """A straight residual anchor refined without noise by an untrained model keeps y = 0 and heading 0."""
+    anchors = np.zeros((4, 4, 2), np.float32)
+    anchors[:, 0, 0] = [-4.0, -1.0, 1.0, 4.0]
+    policy = AnchDrivePolicy.from_config(_tiny(**{"anchors.dynamic_heads": "[]"}), static_anchors=anchors)
+    out = policy.net.sample(policy._batch([scenes[0]]), 2, noise_n=None)
+    assert torch.allclose(out.poses[..., 1:], torch.zeros_like(out.poses[..., 1:]), atol=1e-5)
+    assert torch.all(torch.diff(out.poses[0, :, :, 0], dim=-1) >= -1e-5), "x never runs backwards"
 
 
 def test_masks_hide_padding(scenes):
@@ -74,11 +104,25 @@ def test_masks_hide_padding(scenes):
     garbage = {k: v.clone() for k, v in batch.items()}
     garbage["objects"][~garbage["objects_mask"]] = 123.0
     garbage["map_points"][~garbage["map_mask"]] = -50.0
-    g = torch.Generator().manual_seed(0)
-    t1, s1, _ = net.sample(batch, 2, g)
-    g = torch.Generator().manual_seed(0)
-    t2, s2, _ = net.sample(garbage, 2, g)
-    assert torch.allclose(t1, t2, atol=1e-5) and torch.allclose(s1, s2, atol=1e-6)
+    noise = torch.randn(2, 8, 4, 2, generator=torch.Generator().manual_seed(0))
+    a, b = net.sample(batch, 2, noise), net.sample(garbage, 2, noise)
+    assert torch.allclose(a.poses, b.poses, atol=1e-5) and torch.allclose(a.scores, b.scores, atol=1e-6)
+    assert torch.allclose(a.subscores, b.subscores, atol=1e-5)
+
+
+def test_forecast_shapes_and_masks(scenes):
+    cfg = _tiny()
+    policy = AnchDrivePolicy.from_config(cfg)
+    scene = max(scenes, key=lambda s: len(s.agents))
+    fc = policy.propose(scene).forecast
+    n = min(len(scene.agents), cfg.features.tokens.max_objects)
+    assert fc.xy_m.shape == (n, cfg.forecast.modes, 41, 2) and fc.probs.shape == (n, cfg.forecast.modes)
+    assert np.allclose(fc.probs.sum(1), 1.0, atol=1e-5)
+    rows = fc.agent_rows
+    assert np.allclose(fc.xy_m[:, :, 0], scene.agents.xy_m[rows][:, None], atol=1e-3), "forecasts start at the box"
+    assert np.allclose(fc.heading_rad[:, :, 0], scene.agents.heading_rad[rows][:, None], atol=1e-5)
+    order = np.argsort(np.linalg.norm(scene.agents.xy_m, axis=1), kind="stable")[:n]
+    assert np.array_equal(rows, order)
 
 
 def test_one_step_lowers_loss(scenes):
@@ -97,7 +141,8 @@ def test_one_step_lowers_loss(scenes):
 
 
 def test_overfit_32_samples(scenes):
-    cfg = _tiny(**{"diffusion.train_max_t": 1, "diffusion.inference_t": 2, "network.d_model": 32})
+    cfg = _tiny(**{"diffusion.train_max_t": 1, "diffusion.inference_t": 2, "network.d_model": 32,
+                   "network.dropout": 0.0, "selection.rule": "imitation"})
     net = _net(cfg, scenes)
     batch = _batch(cfg, scenes, 32)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
@@ -110,8 +155,8 @@ def test_overfit_32_samples(scenes):
         loss.backward()
         opt.step()
     net.eval()
-    traj, scores, _ = net.sample(batch, 2, torch.Generator().manual_seed(0))
-    top = traj[torch.arange(32), scores.argmax(1)]
+    out = net.sample(batch, 2)
+    top = out.poses[torch.arange(32), out.selection.argmax(1)]
     gt = batch["future_xyh"][..., :2]
     ade = float((top[..., :2] - gt).norm(dim=-1).mean())
     t = torch.arange(1, 9) * 0.5
@@ -120,6 +165,48 @@ def test_overfit_32_samples(scenes):
     assert ade < 1.2 and ade < 0.6 * cv_ade, f"top-mode ADE {ade:.2f} m (constant velocity {cv_ade:.2f} m)"
     assert float(parts["dyn_wta"]) < 0.25 * first["dyn_wta"]
     assert float(parts["traj"]) < 0.5 * first["traj"]
+    assert float(parts["forecast"]) < first["forecast"]
+
+
+def _mirror_scene(scene: Scene) -> Scene:
+    """The scene reflected in the ego's x axis, built field by field (the reference for `mirror_batch`)."""
+    def pts(xy):
+        return np.asarray(xy) * [1.0, -1.0]
+
+    e, a = scene.ego, scene.agents
+    ego = EgoState(pts(e.history_xy_m), -e.history_heading_rad, e.history_speed_mps, e.history_accel_mps2,
+                   e.length_m, e.width_m)
+    agents = Agents(a.id, a.type, pts(a.xy_m), -a.heading_rad, a.length_m, a.width_m, pts(a.velocity_mps),
+                    pts(a.history_xy_m), -a.history_heading_rad, a.history_valid)
+    lanes = tuple(Lane(ln.id, pts(ln.right_xy_m), pts(ln.left_xy_m), pts(ln.center_xy_m), ln.successors,
+                       ln.predecessors, ln.right_id, ln.right_same_direction, ln.left_id, ln.left_same_direction,
+                       ln.speed_limit_mps) for ln in scene.map.lanes)
+    swap = {Command.LEFT: Command.RIGHT, Command.RIGHT: Command.LEFT}
+    return replace(scene, ego=ego, agents=agents, map=MapData(lanes), command=swap.get(scene.command, scene.command),
+                   truth=None)
+
+
+def test_mirroring_matches_a_mirrored_scene(scenes):
+    cfg = _tiny(**{"features.raster.size_px": 64})
+    fx = FeatureExtractor(cfg.features)
+    scene = max(scenes, key=lambda s: len(s.agents)).observation()
+    scene = replace(scene, command=Command.LEFT)
+    flipped = mirror_batch(collate([fx(scene)]), torch.tensor([True]))
+    ref = collate([fx(_mirror_scene(scene))])
+    assert int(flipped["command"]) == int(Command.RIGHT) == int(ref["command"])
+    assert torch.allclose(flipped["ego"], ref["ego"], atol=1e-6)
+    assert torch.allclose(flipped["objects"], ref["objects"], atol=1e-5)
+    def tokens(batch):  # polyline tokens as rows (type, points), sorted: equal distances may tie in order
+        rows = torch.cat([batch["map_type"][0, :, None].float(), batch["map_points"][0].flatten(1)], dim=1)
+        rows = rows[batch["map_mask"][0]].numpy()
+        return rows[np.lexsort(np.round(rows, 4).T[::-1])]
+    assert np.allclose(tokens(flipped), tokens(ref), atol=1e-5)
+    a, b = flipped["raster"].float(), ref["raster"].float()
+    near = torch.nn.functional.max_pool2d
+    assert not ((a > 0) & (near(b, 3, 1, 1) == 0)).any() and not ((b > 0) & (near(a, 3, 1, 1) == 0)).any(), \
+        "the flipped raster is the mirrored scene's raster up to one pixel of rasterisation"
+    same = mirror_batch(collate([fx(scene)]), torch.tensor([False]))
+    assert torch.equal(same["raster"], collate([fx(scene)])["raster"])
 
 
 def test_shipped_configs_validate():
@@ -133,4 +220,6 @@ def test_shipped_configs_validate():
 
 def test_rejects_bad_anchor_shape():
     with pytest.raises(ValueError, match="static anchors"):
-        AnchDriveNet(_tiny(), torch.zeros(3, 8, 3))
+        AnchDriveNet(_tiny(), torch.zeros(3, 8, 3), torch.ones(4, 2))
+    with pytest.raises(ValueError, match="coefficient scale"):
+        AnchDriveNet(_tiny(), torch.zeros(4, 4, 2), torch.ones(8, 2))

@@ -24,16 +24,37 @@ def test_train_resume_and_load(tiny_cache, tmp_path, scenes):
             "--epochs", "1"]
     assert train_mod.main(args) == 0
     ck = torch.load(out / "checkpoint.pt", weights_only=True)
-    assert ck["epoch"] == 0 and set(ck["val_metrics"]) == {"ade_m", "fde_m", "min_fde_m", "collision_rate"}
-    futures = torch.load(next((out / "features").glob("train-*.pt")), weights_only=True)["future_xyh"].numpy()
-    assert np.allclose(ck["static_anchors_xyh"].numpy(), kmeans_static_anchors(futures, 4, 0))
+    assert ck["epoch"] == 0 and set(ck["val_metrics"]) == set(train_mod.VAL_METRICS)
+    assert (out / "best.pt").is_file(), "the first validation is the best so far"
+    feats = torch.load(next((out / "features").glob("train-*.pt")), weights_only=True)
+    speed = feats["ego"][:, 15].numpy() * 10.0
+    assert np.allclose(ck["state_dict"]["static_anchors"].numpy(),
+                       kmeans_static_anchors(feats["future_xyh"].numpy(), speed, 4, 0))
+    targets = list((out / "features").glob("subscores-train-*.pt"))
+    assert len(targets) == 1, "sub-score targets are computed once and cached beside the features"
     assert train_mod.main(args[:-1] + ["2", "--resume", str(out / "checkpoint.pt")]) == 0
     with open(out / "train_log.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["epoch"] for r in rows] == ["1", "2"] and float(rows[1]["val_ade_m"]) > 0
+    assert float(rows[1]["val_top_is_oracle"]) >= 0 and float(rows[1]["train_subscore"]) > 0
     policy = AnchDrivePolicy.from_checkpoint(out / "checkpoint.pt")
     props = policy.propose(scenes[0].observation())
     assert props.trajectories_xyh.shape == (8, 8, 3)
+
+
+def test_early_stopping_keeps_the_best(tiny_cache, tmp_path):
+    """With patience 1 and a learning rate that wrecks the model after the first epoch, training stops
+    early and best.pt holds the first epoch."""
+    out = tmp_path / "run"
+    args = ["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(out), "--no-progress",
+            "--epochs", "6", "train.patience=1", "train.lr=30", "train.warmup_steps=0", "subscores.enabled=false"]
+    assert train_mod.main(args) == 0
+    with open(out / "train_log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    ade = [float(r["val_ade_m"]) for r in rows]
+    best = torch.load(out / "best.pt", weights_only=True)
+    assert len(rows) < 6 and best["epoch"] == int(np.argmin(ade))
+    assert best["val_metrics"]["ade_m"] == pytest.approx(min(ade), rel=1e-4)
 
 
 def test_train_reports_bad_input(tiny_cache, tmp_path, capsys):

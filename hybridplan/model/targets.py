@@ -1,0 +1,107 @@
+"""Sub-score targets for the learned scorer head, computed once by the project's own EPDMS scorer.
+
+For every sample a fixed candidate set is scored in eval mode against the recorded futures (the
+Hydra-MDP / GTRS recipe): a vocabulary of `SubScoreConfig.vocabulary` residual k-means trajectories at the
+sample's t0 speed, the 15 PDM-Closed proposals the planner ranks (rank-mode context, from the
+observation) and the human future. Targets are the raw eval-mode NC, DAC, DDC, TLC, EP, TTC,
+LK and HC (no human filter). They are written to one tensor file per split, keyed like the
+feature files, and reused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from hybridplan.config import load_config, to_dict
+from hybridplan.data.cache import SampleRow, SceneCache
+from hybridplan.model.basis import TrajectoryBasis
+from hybridplan.model.heads import SUBSCORE_NAMES
+
+TARGET_CACHE_VERSION = 1
+PDM_PROPOSALS = 15
+TARGET_KEYS = ("cand_xy", "cand_scores", "cand_mask")
+
+_worker: dict = {}
+_BASIS = TrajectoryBasis()
+
+
+def vocabulary_poses(vocabulary: np.ndarray, speed_mps: float) -> np.ndarray:
+    """The vocabulary's residual coefficients (V, 4, 2) as (x, y, heading) poses (V, 8, 3) at one t0 speed."""
+    coeffs = torch.as_tensor(vocabulary, dtype=torch.float32)
+    return _BASIS.poses(coeffs, torch.full((len(coeffs),), float(speed_mps))).numpy().astype(np.float64)
+
+
+def _init(cache_root: str, scoring_config: str | None, vocabulary: np.ndarray) -> None:
+    from hybridplan.scoring import EPDMScorer, ScoringConfig
+
+    torch.set_num_threads(1)
+    cfg = load_config(ScoringConfig, scoring_config)
+    _worker.update(cache=SceneCache(cache_root), eval=EPDMScorer(cfg, "eval"), rank=EPDMScorer(cfg, "rank"),
+                   vocabulary=vocabulary)
+
+
+def _score(rows: list[SampleRow]) -> dict[str, np.ndarray]:
+    cache, ev, rank, vocab = _worker["cache"], _worker["eval"], _worker["rank"], _worker["vocabulary"]
+    size = len(vocab) + PDM_PROPOSALS + 1
+    xy = np.zeros((len(rows), size, 8, 2), np.float32)
+    scores = np.zeros((len(rows), size, len(SUBSCORE_NAMES)), np.float32)
+    mask = np.zeros((len(rows), size), bool)
+    for i, row in enumerate(rows):
+        scene = cache.scene(row)
+        pdm = rank.context(scene.observation()).proposals.poses_xyh[:PDM_PROPOSALS]
+        cands = np.concatenate([vocabulary_poses(vocab, max(0.0, scene.ego.speed_mps)), pdm, scene.require_truth().ego_future_xyh[None]])
+        table = ev.score(scene, cands)
+        n = len(cands)
+        xy[i, :n] = cands[..., :2]
+        scores[i, :n] = np.stack([table.metric(m.lower()) for m in SUBSCORE_NAMES], axis=-1)
+        mask[i, :n] = table.valid
+    return {"cand_xy": xy, "cand_scores": scores, "cand_mask": mask}
+
+
+def target_cache_path(out_dir: Path, split: str, rows: list[SampleRow], vocabulary: np.ndarray,
+                      scoring_config: str | None) -> Path:
+    from hybridplan.scoring import ScoringConfig
+
+    cfg = to_dict(load_config(ScoringConfig, scoring_config))
+    key = json.dumps([TARGET_CACHE_VERSION, cfg, np.round(vocabulary, 4).tolist(),
+                      [(r.stem, r.ego_id, r.t0_step) for r in rows]])
+    return out_dir / f"subscores-{split}-{len(rows)}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.pt"
+
+
+def build_subscore_targets(cache: SceneCache, rows: list[SampleRow], vocabulary: np.ndarray, path: Path,
+                           workers: int, scoring_config: str | None = None, progress: bool = True,
+                           desc: str = "sub-score targets") -> dict[str, torch.Tensor]:
+    """Score the candidate set of every row (in parallel) into one tensor file; reuse it if present."""
+    if path.is_file():
+        try:
+            return torch.load(path, weights_only=True)
+        except Exception:
+            path.unlink()
+    chunks = [rows[i:i + 64] for i in range(0, len(rows), 64)]
+    parts = []
+    bar = tqdm(total=len(rows), desc=desc, unit="scene", disable=not progress, mininterval=5)
+    args = (str(cache.root), scoring_config, vocabulary)
+    if workers > 1:
+        with get_context("spawn").Pool(workers, _init, args) as pool:
+            for part in pool.imap(_score, chunks):
+                parts.append(part)
+                bar.update(len(part["cand_mask"]))
+    else:
+        _init(*args)
+        for chunk in chunks:
+            parts.append(_score(chunk))
+            bar.update(len(chunk))
+    bar.close()
+    data = {k: torch.from_numpy(np.concatenate([p[k] for p in parts])) for k in TARGET_KEYS}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(data, tmp)
+    tmp.replace(path)
+    return data
