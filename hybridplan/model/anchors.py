@@ -27,13 +27,11 @@ def kmeans_static_anchors(future_xyh: np.ndarray, speed_mps: np.ndarray, k: int,
     return centres[order].astype(np.float32)
 
 
-def coefficient_scale(future_xyh: np.ndarray, speed_mps: np.ndarray, anchors: np.ndarray, quantile: float,
-                      margin: float) -> np.ndarray:
-    """Half-ranges (4, 2) that map residual coefficients to about [-1, 1] for the diffusion: the
-    `quantile` of |a| over the human futures, raised to cover every static anchor, times `margin`."""
-    coeffs = np.abs(residual_coefficients(np.asarray(future_xyh)[..., :2], speed_mps))
-    scale = np.maximum(np.quantile(coeffs, quantile, axis=0), np.abs(anchors).max(axis=0))
-    return (np.maximum(scale, 1e-2) * margin).astype(np.float32)
+def coefficient_scale(anchors: np.ndarray, margin: float, floor_m: float = 0.25) -> np.ndarray:
+    """Half-ranges (4, 2) that map residual coefficients to the diffusion's [-1, 1]: the largest |a|
+    over the static anchors times `margin` (at least `floor_m`), so every static anchor lies inside
+    and the noise of each dimension is on the scale of that dimension's spread of anchors."""
+    return np.maximum(np.abs(np.asarray(anchors)).max(axis=0) * margin, floor_m).astype(np.float32)
 
 
 class CoefficientNorm(torch.nn.Module):

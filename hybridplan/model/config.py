@@ -46,12 +46,10 @@ class FeatureConfig(StrictModel):
 
 
 class NormConfig(StrictModel):
-    """How the diffusion's normalisation of residual coefficients (`model/anchors.py`) is chosen from
-    the training split: per dimension the `coverage_quantile` of |a| over the human futures, raised
-    to cover every static anchor, times `margin`. Stored in the checkpoint."""
+    """The diffusion's normalisation of residual coefficients (`model/anchors.py`): per dimension the
+    largest |a| over the static anchors times `margin`; computed at training, stored in the checkpoint."""
 
-    coverage_quantile: float = Field(0.999, gt=0.5, le=1.0)
-    margin: float = Field(1.1, ge=1.0, le=3.0)
+    margin: float = Field(1.2, ge=1.0, le=3.0)
 
 
 class NetworkConfig(StrictModel):

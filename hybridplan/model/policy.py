@@ -158,21 +158,22 @@ class AnchDrivePolicy:
         return torch.stack(out).to(self.device)
 
     @torch.inference_mode()
-    def propose_batch(self, scenes: list[Scene]) -> list[Proposals]:
-        if not scenes:
-            return []
+    def run(self, scenes: list[Scene]) -> "ModelPass":
+        """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates."""
         out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()
         sub = None if out.subscores is None else out.subscores.cpu().numpy()
         forecasts = self._forecasts(out.context, scenes)
         src = self.net.anchor_sources
-        return [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64), anchors[i].astype(np.float64),
-                          src, selection[i].astype(np.float64),
-                          None if sub is None else {n: sub[i, :, j].astype(np.float64)
-                                                    for j, n in enumerate(SUBSCORE_NAMES)},
-                          forecasts[i])
-                for i in range(len(scenes))]
+        proposals = [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64),
+                               anchors[i].astype(np.float64), src, selection[i].astype(np.float64),
+                               None if sub is None else _named(sub[i]), forecasts[i])
+                     for i in range(len(scenes))]
+        return ModelPass(self, out.context, proposals)
+
+    def propose_batch(self, scenes: list[Scene]) -> list[Proposals]:
+        return self.run(scenes).proposals if scenes else []
 
     def propose(self, scene: Scene) -> Proposals:
         return self.propose_batch([scene])[0]
@@ -202,6 +203,44 @@ class AnchDrivePolicy:
             out.append(AgentForecast(rows, xy[i, :n].astype(np.float64), heading[i, :n].astype(np.float64),
                                      probs[i, :n].astype(np.float64)))
         return out
+
+
+class ModelPass:
+    """The result of `AnchDrivePolicy.run`: `proposals` per scene, and `subscores` of any other
+    candidates (e.g. rule-based proposals) on the same encoded scenes, without encoding them again."""
+
+    def __init__(self, policy: AnchDrivePolicy, context: Context, proposals: list[Proposals]):
+        self.policy = policy
+        self.context = context
+        self.proposals = proposals
+
+    @torch.inference_mode()
+    def subscores(self, index: int, trajectories_xyh: np.ndarray) -> dict[str, np.ndarray] | None:
+        """Learned sub-score probabilities (K,) per name for K trajectories (K, 8, ≥2) of scene `index`."""
+        net = self.policy.net
+        if net.subscore_head is None or len(trajectories_xyh) == 0:
+            return None
+        ctx = _select(self.context, index)
+        xy = torch.as_tensor(np.asarray(trajectories_xyh)[None, :, :, :2], dtype=torch.float32,
+                             device=self.policy.device)
+        return _named(net.subscore_logits(ctx, xy).sigmoid()[0].cpu().numpy())
+
+
+def _select(ctx: Context, index: int) -> Context:
+    """The batch row `index` of an encoded context (tensors sliced, the forecast too)."""
+    def row(x):
+        return x[index:index + 1] if isinstance(x, torch.Tensor) else x
+
+    fc = ctx.forecast
+    if fc is not None:
+        agents = AgentState(*(row(getattr(fc.agents, f)) for f in ("xy_m", "heading_rad", "speed_mps", "size_m")))
+        fc = Forecast(row(fc.xy_m), row(fc.coeffs_n), row(fc.logits), agents)
+    return Context(**{f: row(getattr(ctx, f)) for f in Context.__dataclass_fields__ if f != "forecast"}, forecast=fc)
+
+
+def _named(probs: np.ndarray) -> dict[str, np.ndarray]:
+    """(K, 8) sub-score probabilities → {name: (K,)} in `SUBSCORE_NAMES` order."""
+    return {n: probs[:, j].astype(np.float64) for j, n in enumerate(SUBSCORE_NAMES)}
 
 
 def _interp_last_axis(t: np.ndarray, t_knots: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -266,7 +266,7 @@ def _anchors(cfg: ModelConfig, train_data: dict[str, torch.Tensor], resume: dict
             raise CheckpointError(f"resume: {anchors.shape[0]} static anchors, config asks for {cfg.anchors.num_static}")
         return anchors, scale, vocabulary
     anchors = kmeans_static_anchors(future, speed, cfg.anchors.num_static, cfg.anchors.kmeans_seed)
-    scale = coefficient_scale(future, speed, anchors, cfg.norm.coverage_quantile, cfg.norm.margin)
+    scale = coefficient_scale(anchors, cfg.norm.margin)
     return torch.from_numpy(anchors), torch.from_numpy(scale), vocabulary
 
 

@@ -33,8 +33,9 @@ def test_static_anchors_are_kmeans_centres_of_residuals():
 def test_coefficient_scale_covers_every_anchor():
     fut, speeds = _futures()
     anchors = kmeans_static_anchors(fut, speeds, 3, seed=0)
-    scale = coefficient_scale(fut, speeds, anchors * 5.0, 0.5, 1.1)
-    assert np.all(np.abs(anchors * 5.0) <= scale / 1.1 * (1 + 1e-5))
+    scale = coefficient_scale(anchors * 5.0, 1.1)
+    assert np.all(np.abs(anchors * 5.0) <= scale / 1.1 * (1 + 1e-5)) and np.all(scale >= 0.25)
+    assert np.allclose(scale[0], np.abs(anchors[:, 0] * 5.0).max(0) * 1.1), "the widest anchor sets the range"
 
 
 def test_ddim_schedule_and_step():

@@ -223,3 +223,13 @@ def test_rejects_bad_anchor_shape():
         AnchDriveNet(_tiny(), torch.zeros(3, 8, 3), torch.ones(4, 2))
     with pytest.raises(ValueError, match="coefficient scale"):
         AnchDriveNet(_tiny(), torch.zeros(4, 4, 2), torch.ones(8, 2))
+
+
+def test_model_pass_scores_extra_candidates_like_its_own(scenes):
+    policy = AnchDrivePolicy.from_config(_tiny())
+    mp = policy.run([scenes[0], scenes[1]])
+    own = mp.proposals[1]
+    again = mp.subscores(1, own.trajectories_xyh)
+    assert all(np.allclose(again[k], own.subscores[k], atol=1e-5) for k in own.subscores)
+    extra = mp.subscores(0, np.zeros((3, 8, 3)))
+    assert set(extra) == set(SUBSCORE_NAMES) and extra["NC"].shape == (3,)
