@@ -163,16 +163,20 @@ class EPDMScorer:
 
     # ------------------------------------------------------------------ per-scene context
     def context(self, scene: Scene) -> SceneContext:
-        """The cached per-scene geometry for this scorer's mode (built on first use)."""
+        """The cached per-scene geometry for this scorer's mode (built on first use).
+
+        Keyed by every scene field the context reads: the identity of the map, agents, ego and (eval)
+        truth, and the command and speed limit by value, so a copy made with `dataclasses.replace`
+        that changes any of them gets its own context."""
         truth = scene.truth if self.mode == "eval" else None
-        key = (id(scene.map), id(scene.agents), id(scene.ego), id(truth))
+        parts = (scene.map, scene.agents, scene.ego, truth)
+        key = (*(id(x) for x in parts), int(scene.command), float(scene.speed_limit_mps))
         hit = self._cache.get(key)
-        if hit is not None and hit[0] is scene.map and hit[1] is scene.agents and hit[2] is scene.ego \
-                and hit[3] is truth:
+        if hit is not None and all(a is b for a, b in zip(hit[0], parts)):
             self._cache.move_to_end(key)
-            return hit[4]
+            return hit[1]
         ctx = self._build_context(scene)
-        self._cache[key] = (scene.map, scene.agents, scene.ego, truth, ctx)
+        self._cache[key] = (parts, ctx)
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         return ctx

@@ -1,10 +1,13 @@
 """Scorer plumbing: modes, bad input, config, caching, PDM planner, comfort reuse."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from hybridplan.config import ConfigError
 from hybridplan.data.synthetic import AgentSpec, all_scenes, make_scene, lane_from_center, straight, straight_road
+from hybridplan.scene import Command
 from hybridplan.scoring import EPDMScorer, load_scoring_config
 from hybridplan.scoring.config import DEFAULT_CONFIG_PATH, ScoringConfig
 from hybridplan.scoring.pdm import PDMClosedPlanner
@@ -83,7 +86,6 @@ def test_degenerate_polylines_do_not_raise(scorer, rank_scorer):
     bowtie = Lane(3, np.array([[0.0, 10.0], [10.0, 14.0]]), np.array([[10.0, 10.0], [0.0, 14.0]]),
                   np.array([[5.0, 10.0], [5.0, 14.0]]))
     scene = make_scene("degenerate", [good, point_lane, bowtie], (1,), good.center_xy_m)
-    from dataclasses import replace
     from hybridplan.scene import Route
     scene = replace(scene, truth=replace(scene.truth, route=Route((1,), np.array([[0.0, 0.0], [0.0, 0.0]]))))
     for s, sc in ((scene, scorer), (scene.observation(), rank_scorer)):
@@ -104,6 +106,29 @@ def test_context_is_built_once_per_scene(scorer):
     scorer.score(scene, constant_speed_plan(10.0)[None])
     assert scorer.context(scene) is a
     assert scorer.context(straight_road()) is not a
+
+
+def _fork_scene():
+    ang = np.linspace(0.0, np.pi / 2, 40)
+    lanes = [lane_from_center(1, straight(-40.0, 5.0, 0.0), successors=(3, 2)),
+             lane_from_center(2, straight(5.0, 150.0, 0.0), predecessors=(1,)),
+             lane_from_center(3, np.column_stack([5.0 + 30 * np.sin(ang), 30 * (1 - np.cos(ang))]), predecessors=(1,))]
+    return make_scene("fork", lanes, (1, 2), straight(-40.0, 150.0, 0.0), speed_mps=10.0)
+
+
+def test_context_is_rebuilt_for_a_copy_with_another_speed_limit_or_command():
+    """Issue #15: a scene copied with `dataclasses.replace` reused its original's context."""
+    scene = _fork_scene()
+    for scorer, view in ((EPDMScorer(mode="eval"), scene), (EPDMScorer(mode="rank"), scene.observation())):
+        fractions = np.asarray(scorer.config.reference.speed_fractions)
+        np.testing.assert_allclose(np.unique(scorer.context(view).proposals.target_speed_mps), 15.0 * fractions)
+        slow = replace(view, speed_limit_mps=5.0)
+        np.testing.assert_allclose(np.unique(scorer.context(slow).proposals.target_speed_mps), 5.0 * fractions)
+        assert scorer.context(view) is scorer.context(view)
+    rank = EPDMScorer(mode="rank")
+    obs = scene.observation()
+    assert rank.context(obs).route.route.lane_ids[:2] == (1, 2)
+    assert rank.context(replace(obs, command=Command.LEFT)).route.route.lane_ids[:2] == (1, 3)
 
 
 def test_pdm_planner_reads_only_observation_and_avoids_stopped_car():
