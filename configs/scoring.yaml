@@ -3,18 +3,18 @@
 weights: {ep: 5.0, ttc: 5.0, lk: 2.0, hc: 2.0, ec: 2.0}
 area:
   drivable_tolerance_m: 0.05        # corners this close to a lane count as on the road (lanelet seams)
-  map_edge_extension_m: 100.0       # lanes cut by the edge of the mapped area continue straight this far
+  map_edge_extension_m: 100.0       # lanes cut by the edge of the mapped area continue straight this far (both ends)
 collision:
   stopped_ego_speed_mps: 0.05
-  stopped_agent_speed_mps: 0.005
-  behind_angle_deg: 150.0
-  at_fault_score: 0.0               # vehicle, pedestrian, bicycle
-  static_object_score: 0.5          # cone, barrier, generic object
+  stopped_agent_speed_mps: 0.05     # speed at the agent's first recorded step (nuPlan is_track_stopped)
+  behind_angle_deg: 150.0           # from the ego's rear axle
+  at_fault_score: 0.0               # vehicle, motorcycle, bicycle, pedestrian
+  static_object_score: 0.5          # static objects and unknown types
   ignore_agents_overlapping_at_t0: true
 ttc:
   deltas_s: [0.0, 0.3, 0.6, 0.9]
   last_step: 31
-  ahead_angle_deg: 20.0
+  ahead_angle_deg: 30.0             # from the ego's rear axle (nuPlan is_agent_ahead)
   min_speed_mps: 0.005
 ddc: {window_steps: 11, full_score_below_m: 2.0, half_score_below_m: 6.0}
 ep: {min_normaliser_m: 5.0}

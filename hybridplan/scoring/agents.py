@@ -12,9 +12,11 @@ from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, AgentFutures, Agents, Age
 if TYPE_CHECKING:
     from hybridplan.lanegraph import LaneIndex
 
-VEHICLE_LIKE = frozenset({AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.BICYCLE, AgentType.PEDESTRIAN,
-                          AgentType.MOTORCYCLE})
-"""At-fault collisions with these score NC = 0 (NAVSIM: vehicle, pedestrian, bicycle)."""
+ROAD_USERS = frozenset({AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.MOTORCYCLE, AgentType.BICYCLE,
+                        AgentType.PEDESTRIAN})
+"""NAVSIM's agents (nuPlan's vehicle, bicycle and pedestrian classes; nuPlan files motorcycles with
+the bicycles): an at-fault collision with one scores NC = 0. Every other object, unknown types
+included (nuPlan's generic objects), is a static object: always a stopped track, NC 0.5."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,17 @@ class AgentTracks:
 
     @property
     def is_static(self) -> np.ndarray:
-        return self.type == int(AgentType.STATIC_OBJECT)
+        """(N,) objects that are not road users (static objects, unknown types)."""
+        return ~np.isin(self.type, [int(t) for t in ROAD_USERS])
+
+    @property
+    def initial_speed_mps(self) -> np.ndarray:
+        """(N,) speed at each agent's first valid step (0 for an agent never valid): what nuPlan's
+        stopped-track test reads (the object as first seen in the horizon)."""
+        if not len(self):
+            return np.zeros(0)
+        first = np.argmax(self.valid, axis=1)
+        return np.where(self.valid.any(axis=1), self.speed_mps[np.arange(len(self)), first], 0.0)
 
     def subset(self, mask: np.ndarray) -> "AgentTracks":
         return AgentTracks(self.type[mask], self.length_m[mask], self.width_m[mask], self.xy_m[mask],

@@ -18,8 +18,7 @@ import fcl
 import numpy as np
 from numba import njit
 
-from hybridplan.scene import AgentType
-from hybridplan.scoring.agents import VEHICLE_LIKE, AgentTracks
+from hybridplan.scoring.agents import ROAD_USERS, AgentTracks
 from hybridplan.scoring.config import CollisionConfig, TTCConfig
 
 BOX_HEIGHT_M = 100.0
@@ -39,6 +38,7 @@ class CollisionInputs:
     """What both the FCL checker and the shapely oracle need; arrays for K candidates, T steps, N agents."""
 
     ego_xyh: np.ndarray            # (K, T, 3) box centre poses
+    ego_rear_xy_m: np.ndarray      # (K, T, 2) rear axle: where NAVSIM measures ahead / behind from
     ego_speed_mps: np.ndarray      # (K, T)
     ego_length_m: float
     ego_width_m: float
@@ -102,14 +102,18 @@ def front_bumper(ego_xyh: np.ndarray, length: float, width: float) -> tuple[np.n
 
 
 def classify(inp: CollisionInputs, k: int, t: int, a: int, cfg: CollisionConfig) -> CollisionType:
-    """NAVSIM's collision type for the first collision of candidate k with agent a at step t (spec order)."""
+    """NAVSIM's collision type for the first collision of candidate k with agent a at step t (spec order).
+
+    As NAVSIM's `get_collision_type`: a stopped track is a static object or an agent whose speed
+    at its first recorded step is at most `stopped_agent_speed_mps`; behind is measured from the
+    ego's rear axle."""
     ag = inp.agents
     ego = inp.ego_xyh[k, t]
     if inp.ego_speed_mps[k, t] <= cfg.stopped_ego_speed_mps:
         return CollisionType.STOPPED_EGO
-    if ag.is_static[a] or ag.speed_mps[a, t] <= cfg.stopped_agent_speed_mps:
+    if ag.is_static[a] or ag.initial_speed_mps[a] <= cfg.stopped_agent_speed_mps:
         return CollisionType.STOPPED_TRACK
-    if _angle_to(ego[:2], ego[2], ag.xy_m[a, t]) > cfg.behind_angle_deg:
+    if _angle_to(inp.ego_rear_xy_m[k, t], ego[2], ag.xy_m[a, t]) > cfg.behind_angle_deg:
         return CollisionType.REAR
     p0, p1 = front_bumper(ego, inp.ego_length_m, inp.ego_width_m)
     if segment_hits_box(p0, p1, ag.xy_m[a, t], ag.heading_rad[a, t], ag.length_m[a], ag.width_m[a]):
@@ -123,12 +127,9 @@ def is_at_fault(kind: CollisionType, lateral_at_fault: bool) -> bool:
 
 
 def collision_penalty(agent_type: int, cfg: CollisionConfig) -> float:
-    """NC for an at-fault collision with an agent of this type."""
-    if agent_type in VEHICLE_LIKE:
-        return cfg.at_fault_score
-    if agent_type == AgentType.STATIC_OBJECT:
-        return cfg.static_object_score
-    return 1.0
+    """NC for an at-fault collision with an agent of this type: road users (vulnerable ones
+    included) `at_fault_score`, every other object (unknown types included) `static_object_score`."""
+    return cfg.at_fault_score if agent_type in ROAD_USERS else cfg.static_object_score
 
 
 def nc_from_first_collisions(inp: CollisionInputs, first_step: np.ndarray, cfg: CollisionConfig):
@@ -163,15 +164,37 @@ def ttc_projections(inp: CollisionInputs, cfg: TTCConfig, dt_s: float) -> np.nda
     return proj
 
 
-def ttc_counts(inp: CollisionInputs, proj: np.ndarray, k, s, d, a, agent_step, cfg: TTCConfig,
-               behind_angle_deg: float, agents: AgentTracks | None = None) -> np.ndarray:
-    """Whether a hit of projected box (k, s, d) with agent a at `agent_step` counts for TTC (index arrays);
-    `a` indexes `agents` (default: all of `inp.agents`)."""
+def ttc_counts(inp: CollisionInputs, k, s, a, agent_step, cfg: TTCConfig, behind_angle_deg: float,
+               agents: AgentTracks | None = None) -> np.ndarray:
+    """Whether a hit of candidate k's box projected from step s with agent a at `agent_step` counts
+    for TTC (index arrays); `a` indexes `agents` (default: all of `inp.agents`). As NAVSIM, the
+    angle is measured from the unprojected rear axle at step s to the agent's centre at
+    `agent_step`, and the ego areas are those of step s."""
     ag = inp.agents if agents is None else agents
-    p = proj[k, s, d]
-    ang = _angle_to(p[:, :2], p[:, 2], ag.xy_m[a, agent_step])
+    ang = _angle_to(inp.ego_rear_xy_m[k, s], inp.ego_xyh[k, s, 2], ag.xy_m[a, agent_step])
     counts = (ang < cfg.ahead_angle_deg) | (inp.ttc_area[k, s] & (ang <= behind_angle_deg))
     return counts & (inp.ego_speed_mps[k, s] >= cfg.min_speed_mps) & ag.valid[a, agent_step]
+
+
+def first_counted_ttc_hits(kk: np.ndarray, ss: np.ndarray, aa: np.ndarray, counted: np.ndarray, hit,
+                           k_n: int) -> tuple[np.ndarray, np.ndarray]:
+    """TTC (K,) and the step of each candidate's first counted hit, from pairs ordered by candidate,
+    step, delta and agent; `hit(i)` decides pair i. As NAVSIM, an agent whose first hit does not
+    count is ignored for the rest of that candidate's TTC check."""
+    ttc = np.ones(k_n)
+    ttc_step = np.full(k_n, -1, dtype=np.int64)
+    for i0, i1 in _groups(kk):
+        ignored: set[int] = set()
+        for i in range(i0, i1):
+            a = int(aa[i])
+            if a in ignored or not hit(i):
+                continue
+            if counted[i]:
+                ttc[int(kk[i0])] = 0.0
+                ttc_step[int(kk[i0])] = ss[i]
+                break
+            ignored.add(a)
+    return ttc, ttc_step
 
 
 def overlapping_at_t0(inp: CollisionInputs, collide) -> np.ndarray:
@@ -364,7 +387,9 @@ class FclCollisionChecker:
 
     def _first_ttc_hits(self, inp: CollisionInputs, ag: AgentTracks, box: "_Boxes", collide, ttc: np.ndarray,
                         ttc_step: np.ndarray) -> None:
-        """TTC in place: 0 and the step of the first counted FCL hit of each candidate's moved-ahead boxes."""
+        """TTC in place: 0 and the step of the first counted FCL hit of each candidate's moved-ahead boxes
+        (`first_counted_ttc_hits`)."""
+        k_n = inp.ego_xyh.shape[0]
         proj = ttc_projections(inp, self.ttc_cfg, self.dt)                  # (K, S, D, 3)
         steps = np.arange(proj.shape[1])[:, None] + ttc_deltas(self.ttc_cfg, self.dt)[None]   # (S, D)
         moving = inp.ego_speed_mps[:, :proj.shape[1]] >= self.ttc_cfg.min_speed_mps            # (K, S)
@@ -373,15 +398,18 @@ class FclCollisionChecker:
         if not len(kk):
             return
         st = steps[ss, dd]
-        keep = ttc_counts(inp, proj, kk, ss, dd, aa, st, self.ttc_cfg, self.cfg.behind_angle_deg, ag)
-        kk, ss, dd, aa, st = kk[keep], ss[keep], dd[keep], aa[keep], st[keep]
-        for i0, i1 in _groups(kk):
-            k = int(kk[i0])
-            for i in range(i0, i1):
-                if collide(proj[k, ss[i], dd[i]], int(aa[i]), int(st[i])):
-                    ttc[k] = 0.0
-                    ttc_step[k] = ss[i]
-                    break
+        counted = ttc_counts(inp, kk, ss, aa, st, self.ttc_cfg, self.cfg.behind_angle_deg, ag)
+        # a pair that does not count matters only before a later counted pair of its (candidate, agent)
+        n = len(ag)
+        order = np.arange(len(kk))
+        last_counted = np.full(k_n * n, -1)
+        np.maximum.at(last_counted, (kk * n + aa)[counted], order[counted])
+        keep = counted | (order < last_counted[kk * n + aa])
+        kk, ss, dd, aa, st, counted = kk[keep], ss[keep], dd[keep], aa[keep], st[keep], counted[keep]
+        got, got_step = first_counted_ttc_hits(
+            kk, ss, aa, counted, lambda i: collide(proj[kk[i], ss[i], dd[i]], int(aa[i]), int(st[i])), k_n)
+        ttc[:] = got
+        ttc_step[:] = got_step
 
     def _agents_in_reach(self, inp: CollisionInputs, ignored: np.ndarray) -> tuple[AgentTracks, np.ndarray]:
         """The agents that come within reach of some ego box (or its TTC projection) at some step:

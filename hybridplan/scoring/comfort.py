@@ -1,4 +1,4 @@
-"""Comfort series for K trajectories at once, with the definitions of `solvers.comfort`.
+"""Comfort series for K trajectories at once: HC with the definitions of `solvers.comfort`, EC with NAVSIM's.
 
 `solvers.comfort.comfort_series` handles one trajectory; scoring needs K of them per scene, so
 this applies the same Savitzky-Golay filters (windows and orders imported from there, matrices
@@ -18,6 +18,8 @@ from solvers.comfort import (ACCEL_ORDER, ACCEL_WINDOW, JERK_ORDER, JERK_WINDOW,
                              YAW_RATE_ORDER, YAW_RATE_WINDOW)
 
 from hybridplan.scene import HISTORY_TIMES_S, EgoState
+from hybridplan.scoring.config import ExtendedComfortConfig
+from hybridplan.sim.simulate import SimulatedStates
 
 
 @lru_cache(maxsize=64)
@@ -49,6 +51,43 @@ def comfort_series_batch(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float)
         "yaw_rate_radps": unwrapped @ _filter_matrix_t(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s),
         "yaw_accel_radps2": unwrapped @ _filter_matrix_t(n, YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER, 2, dt_s),
     }
+
+
+EC_YAW_ACCEL_ORDER = 2
+"""NAVSIM's extended comfort differentiates the heading twice with polynomial order 2 (its history
+comfort uses 3)."""
+
+
+def extended_comfort_series(accel_mps2: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> dict[str, np.ndarray]:
+    """NAVSIM's extended-comfort features of K state series (K, N), each (K, N): the acceleration
+    magnitude of the states (the bicycle's lateral acceleration state is 0, so |a_lon|) smoothed,
+    its jerk, and the yaw rate and yaw acceleration of the unwrapped heading; windows as HC's."""
+    n = accel_mps2.shape[1]
+    acc = np.abs(accel_mps2) @ _filter_matrix_t(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s)
+    unwrapped = np.unwrap(heading_rad, axis=1)
+    return {
+        "accel_mps2": acc,
+        "jerk_mps3": acc @ _filter_matrix_t(n, JERK_WINDOW, JERK_ORDER, 1, dt_s),
+        "yaw_rate_radps": unwrapped @ _filter_matrix_t(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s),
+        "yaw_accel_radps2": unwrapped @ _filter_matrix_t(n, YAW_ACCEL_WINDOW, EC_YAW_ACCEL_ORDER, 2, dt_s),
+    }
+
+
+def two_frame_comfort(current: SimulatedStates, previous: SimulatedStates, cfg: ExtendedComfortConfig) -> np.ndarray:
+    """EC (K,) of K simulated runs against the previous plan's run (1 row), as NAVSIM's two-frame
+    extended comfort: both runs are cut to the `overlap_states` of common absolute time first (this
+    run's first, the previous run's last), the features are taken from the states on those cuts
+    (`extended_comfort_series`), and each root-mean-square difference must stay within its bound."""
+    n = cfg.overlap_states
+    shift = previous.xy_m.shape[1] - n
+    cur = extended_comfort_series(current.accel_mps2[:, :n], current.heading_rad[:, :n], current.dt_s)
+    old = extended_comfort_series(previous.accel_mps2[:, shift:shift + n], previous.heading_rad[:, shift:shift + n],
+                                  current.dt_s)
+    ok = np.ones(len(current), dtype=bool)
+    for name, bound in (("accel_mps2", cfg.accel_rms_mps2), ("jerk_mps3", cfg.jerk_rms_mps3),
+                        ("yaw_rate_radps", cfg.yaw_rate_rms_radps), ("yaw_accel_radps2", cfg.yaw_accel_rms_radps2)):
+        ok &= np.sqrt(np.mean((cur[name] - old[name]) ** 2, axis=1)) <= bound
+    return ok.astype(np.float64)
 
 
 def history_poses(ego: EgoState, dt_s: float, yaw_rate_t0_radps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -31,12 +31,15 @@ class Weights(StrictModel):
 
 class CollisionConfig(StrictModel):
     stopped_ego_speed_mps: float = Field(0.05, ge=0)
-    stopped_agent_speed_mps: float = Field(0.005, ge=0)
+    stopped_agent_speed_mps: float = Field(0.05, ge=0)
+    """An agent at most this fast at its first recorded step is a stopped track (nuPlan's
+    `is_track_stopped`, 0.05 m/s; the spec's 0.005 is the TTC ego threshold)."""
     behind_angle_deg: float = Field(150.0, gt=0, le=180)
+    """Angle from the ego's rear axle heading to the agent centre beyond which the agent is behind."""
     at_fault_score: float = Field(0.0, ge=0, le=1)
-    """NC for an at-fault collision with a vehicle, pedestrian or bicycle."""
+    """NC for an at-fault collision with a road user: vehicle, motorcycle, bicycle, pedestrian."""
     static_object_score: float = Field(0.5, ge=0, le=1)
-    """NC for an at-fault collision with a static object (cone, barrier, generic object)."""
+    """NC for an at-fault collision with any other object: static objects and unknown types."""
     ignore_agents_overlapping_at_t0: bool = True
     """Agents whose box overlaps the ego box at t0 are data artefacts no plan can avoid."""
 
@@ -44,7 +47,9 @@ class CollisionConfig(StrictModel):
 class TTCConfig(StrictModel):
     deltas_s: list[float] = Field(default_factory=lambda: [0.0, 0.3, 0.6, 0.9])
     last_step: int = Field(31, ge=0, le=40)
-    ahead_angle_deg: float = Field(20.0, gt=0, le=180)
+    ahead_angle_deg: float = Field(30.0, gt=0, le=180)
+    """An agent is ahead when the angle from the ego's rear axle heading to its centre is below
+    this (nuPlan's `is_agent_ahead` default, which NAVSIM's TTC uses)."""
     min_speed_mps: float = Field(0.005, ge=0)
 
     @model_validator(mode="after")
@@ -61,7 +66,8 @@ class AreaConfig(StrictModel):
     """A corner in no lane but this close to one is on the road: adjacent lanelets of real maps
     leave sub-millimetre gaps between their shared bounds."""
     map_edge_extension_m: float = Field(100.0, ge=0)
-    """Lanes cut by the edge of the mapped area continue straight this far (0: not at all)."""
+    """Lanes cut by the edge of the mapped area continue straight this far past their end, and
+    back before their start (0: not at all)."""
 
 
 class DDCConfig(StrictModel):

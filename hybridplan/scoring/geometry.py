@@ -1,5 +1,5 @@
 """Map-side geometry of one scene, built once and reused for every candidate: lane areas, lane
-neighbourhoods, route line, oncoming lanes, red-light lanes; and the per-state ego-area flags.
+neighbourhoods, route line, route-direction lanes, red-light lanes; and the per-state ego-area flags.
 
 Point-in-lane tests use shapely 2's vectorised `contains_xy` on prepared lane polygons, each
 lane tested only on the points inside its bounding box.
@@ -52,38 +52,63 @@ def _polygons(rings: list[np.ndarray]) -> list:
     return [p if ok else _polygon(r) for p, ok, r in zip(polys, valid, rings)]
 
 
-def map_edge_ends(lanes) -> set[int]:
-    """Ids of the lanes whose end is the edge of the mapped area rather than a road end: no
-    successor, and no same-direction lateral neighbour with a successor (a merge lane that ends
-    beside a continuing lane is a real end; a crop line cuts every lane beside it)."""
+def _crop_line_lanes(lanes, links: str) -> set[int]:
+    """Ids of the lanes with no `links` ("successors" / "predecessors") none of whose same-direction
+    lateral neighbours has any either."""
     by_id = {lane.id: lane for lane in lanes}
     out = set()
     for lane in lanes:
-        if lane.successors:
+        if getattr(lane, links):
             continue
         beside = [by_id.get(nid) for nid, same in ((lane.left_id, lane.left_same_direction),
                                                    (lane.right_id, lane.right_same_direction)) if nid >= 0 and same]
-        if not any(n is not None and n.successors for n in beside):
+        if not any(n is not None and getattr(n, links) for n in beside):
             out.add(lane.id)
     return out
 
 
-def _end_stub(lane, length_m: float) -> np.ndarray:
-    """Ring continuing the lane's end edge straight along its last centerline direction."""
-    c = lane.center_xy_m
-    d = c[-1] - c[-2]
+def map_edge_ends(lanes) -> set[int]:
+    """Ids of the lanes whose end is the edge of the mapped area rather than a road end: no
+    successor, and no same-direction lateral neighbour with a successor (a merge lane that ends
+    beside a continuing lane is a real end; a crop line cuts every lane beside it)."""
+    return _crop_line_lanes(lanes, "successors")
+
+
+def map_edge_starts(lanes) -> set[int]:
+    """Ids of the lanes whose start is the edge of the mapped area: no predecessor, and no
+    same-direction lateral neighbour with a predecessor (a lane added beside a continuing lane
+    really begins there)."""
+    return _crop_line_lanes(lanes, "predecessors")
+
+
+def _unit(d: np.ndarray) -> np.ndarray:
     norm = float(np.hypot(*d))
-    d = d / norm if norm > 1e-9 else np.array([1.0, 0.0])
-    left, right = lane.left_xy_m[-1], lane.right_xy_m[-1]
-    return np.array([left, left + length_m * d, right + length_m * d, right])
+    return d / norm if norm > 1e-9 else np.array([1.0, 0.0])
+
+
+def _edge_stubs(lane, length_m: float, at_end: bool, at_start: bool) -> list[np.ndarray]:
+    """Rings continuing the lane's end edge forward along its last centerline direction and its start
+    edge backward along its first one."""
+    c = lane.center_xy_m
+    out = []
+    if at_end:
+        d = _unit(c[-1] - c[-2])
+        left, right = lane.left_xy_m[-1], lane.right_xy_m[-1]
+        out.append(np.array([left, left + length_m * d, right + length_m * d, right]))
+    if at_start:
+        d = _unit(c[1] - c[0])
+        left, right = lane.left_xy_m[0], lane.right_xy_m[0]
+        out.append(np.array([left - length_m * d, left, right, right - length_m * d]))
+    return out
 
 
 class MapGeometry:
     """Lane polygons (prepared), their chain neighbourhoods, intersection and red-light masks.
 
     With `map_edge_extension_m` > 0 every lane in `map_edge_ends` continues straight for that
-    length past its end: the files are crops of a larger road network, and a recorded car that
-    drives on past the crop line has not left the road.
+    length past its end, and every lane in `map_edge_starts` back before its start: the files are
+    crops of a larger road network, and a recorded car that drives on past the crop line (or is
+    queued across the upstream one) has not left the road.
     """
 
     def __init__(self, map_data: MapData, map_edge_extension_m: float = 0.0):
@@ -92,13 +117,22 @@ class MapGeometry:
         self.lane_ids = np.array([lane.id for lane in self.lanes], dtype=np.int64)
         self.col = {int(lid): i for i, lid in enumerate(self.lane_ids)}
         self.map_edge_extension_m = float(map_edge_extension_m)
-        self.open_end_ids = map_edge_ends(self.lanes) if self.map_edge_extension_m > 0 else set()
+        extend = self.map_edge_extension_m > 0
+        self.open_end_ids = map_edge_ends(self.lanes) if extend else set()
+        self.open_start_ids = map_edge_starts(self.lanes) if extend else set()
         self.polygons = _polygons([lane.polygon_xy_m for lane in self.lanes])
-        ends = [i for i, lane in enumerate(self.lanes) if lane.id in self.open_end_ids and not self.polygons[i].is_empty]
-        if ends:
-            stubs = _polygons([_end_stub(self.lanes[i], self.map_edge_extension_m) for i in ends])
-            for i, joined in zip(ends, shapely.union(np.array([self.polygons[i] for i in ends]), np.array(stubs))):
-                self.polygons[i] = joined
+        owner, rings = [], []
+        for i, lane in enumerate(self.lanes):
+            if not self.polygons[i].is_empty:
+                stubs = _edge_stubs(lane, self.map_edge_extension_m, lane.id in self.open_end_ids,
+                                    lane.id in self.open_start_ids)
+                owner += [i] * len(stubs)
+                rings += stubs
+        if rings:
+            owner = np.array(owner)
+            stubs = np.array(_polygons(rings), dtype=object)
+            for i in np.unique(owner):
+                self.polygons[i] = shapely.union_all([self.polygons[i], *stubs[owner == i]])
         n = len(self.lanes)
         geoms = np.array(self.polygons, dtype=object).reshape(n)
         shapely.prepare(geoms)
@@ -174,11 +208,11 @@ class MapGeometry:
 
 
 class RouteGeometry:
-    """The route a scoring mode uses: its centerline and which lanes drive with or against it.
+    """The route a scoring mode uses: its centerline and the lanes that drive its direction.
 
     Route-direction lanes are the route's lanes and every lane reached from them through
-    same-direction lateral links; oncoming lanes are those reached from route-direction lanes
-    through an opposite-direction link, closed again under same-direction links.
+    same-direction lateral links (NAVSIM's lanes of the route's roadblocks). A centerline that
+    starts or ends in a lane cut by the map's crop line continues straight with that lane's stub.
     """
 
     def __init__(self, geom: MapGeometry, route: Route):
@@ -194,39 +228,30 @@ class RouteGeometry:
         shapely.prepare(self.line)
         self.length_m = float(self.line.length)
         by_id = {lane.id: lane for lane in geom.lanes}
-
-        def lateral_closure(seed: set[int]) -> set[int]:
-            out, todo = set(seed), list(seed)
-            while todo:
-                lane = by_id.get(todo.pop())
-                if lane is None:
-                    continue
-                for nid, same in ((lane.left_id, lane.left_same_direction), (lane.right_id, lane.right_same_direction)):
-                    if nid >= 0 and same and nid not in out and nid in by_id:
-                        out.add(nid)
-                        todo.append(nid)
-            return out
-
-        with_route = lateral_closure({i for i in route.lane_ids if i in by_id})
-        against: set[int] = set()
-        for lid in with_route:
-            lane = by_id[lid]
+        out = {i for i in route.lane_ids if i in by_id}
+        todo = list(out)
+        while todo:
+            lane = by_id[todo.pop()]
             for nid, same in ((lane.left_id, lane.left_same_direction), (lane.right_id, lane.right_same_direction)):
-                if nid >= 0 and not same and nid in by_id:
-                    against.add(nid)
-        against = lateral_closure(against) - with_route
-        self.oncoming_mask = np.isin(geom.lane_ids, sorted(against))
+                if nid >= 0 and same and nid not in out and nid in by_id:
+                    out.add(nid)
+                    todo.append(nid)
+        self.direction_ids = frozenset(out)
+        self.direction_mask = np.isin(geom.lane_ids, sorted(out))
 
     @staticmethod
     def _continue_past_map_edge(geom: MapGeometry, route: Route, line: np.ndarray) -> np.ndarray:
-        """The centerline, continued straight as its last lane's stub when it ends at a map edge."""
-        if not route.lane_ids or route.lane_ids[-1] not in geom.open_end_ids:
+        """The centerline, continued straight past its last lane's end and before its first lane's
+        start where those are crop lines (and the line reaches them)."""
+        if not route.lane_ids:
             return line
-        last = geom.lanes[geom.col[int(route.lane_ids[-1])]]
-        if np.hypot(*(line[-1] - last.center_xy_m[-1])) > 1.0:
-            return line                                   # the route stops before the lane's end
-        d = line[-1] - line[-2]
-        return np.vstack([line, line[-1] + geom.map_edge_extension_m * d / np.hypot(*d)])
+        ext = geom.map_edge_extension_m
+        first, last = int(route.lane_ids[0]), int(route.lane_ids[-1])
+        if last in geom.open_end_ids and np.hypot(*(line[-1] - geom.lanes[geom.col[last]].center_xy_m[-1])) <= 1.0:
+            line = np.vstack([line, line[-1] + ext * _unit(line[-1] - line[-2])])
+        if first in geom.open_start_ids and np.hypot(*(line[0] - geom.lanes[geom.col[first]].center_xy_m[0])) <= 1.0:
+            line = np.vstack([line[0] - ext * _unit(line[1] - line[0]), line])
+        return line
 
     def project(self, xy_m: np.ndarray) -> np.ndarray:
         """Arclength along the centerline of the closest point to each point (..., 2)
@@ -303,7 +328,9 @@ def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray
       every lane (the tolerance absorbs sub-millimetre gaps between adjacent lanelets).
     - MULTIPLE_LANES: no lane whose neighbourhood (itself, predecessors, successors) holds every
       on-road corner.
-    - ONCOMING: the centre lies in at least one lane, and only in oncoming lanes.
+    - ONCOMING: the centre lies in no route-direction lane (NAVSIM: in no lane of the route's
+      roadblocks), off the road included; never set for a route with no lane on the map (the
+      straight fallback route).
     - IN_INTERSECTION: the centre lies in an intersection lane.
     """
     k, t = centre_xy_m.shape[:2]
@@ -326,10 +353,12 @@ def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray
         in_hood = (corner_in.astype(np.float32) @ hood[:, cols]) > 0          # (K, T, 4, L'')
         held = (in_hood | ~on_road[..., None]).all(axis=2)                    # (K, T, L'')
         multiple = on_road.any(-1) & ~held.any(-1)
-        oncoming = centre_in.any(-1) & ~(centre_in & ~route.oncoming_mask[near]).any(-1)
+        oncoming = ~(centre_in & route.direction_mask[near]).any(-1)
         inter = (centre_in & geom.intersection_mask[near]).any(-1)
     else:
-        multiple = oncoming = inter = np.zeros((k, t), dtype=bool)
+        multiple = inter = np.zeros((k, t), dtype=bool)
+        oncoming = np.ones((k, t), dtype=bool)
+    oncoming &= bool(route.direction_ids)
     return AreaFlags(non_drivable, multiple, oncoming, inter)
 
 

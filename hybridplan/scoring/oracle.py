@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from hybridplan.scoring.collision import (CollisionInputs, CollisionResult, nc_from_first_collisions, ttc_counts,
-                                          ttc_deltas, ttc_projections)
+from hybridplan.scoring.collision import (CollisionInputs, CollisionResult, first_counted_ttc_hits,
+                                          nc_from_first_collisions, ttc_counts, ttc_deltas, ttc_projections)
 from hybridplan.scoring.config import CollisionConfig, TTCConfig
 from hybridplan.scoring.geometry import box_corners
 
@@ -46,13 +46,11 @@ class ShapelyCollisionChecker:
             steps = np.arange(proj.shape[1])[:, None] + ttc_deltas(self.ttc_cfg, self.dt)[None]
             ego_proj = shapely.polygons(box_corners(proj[..., :2], proj[..., 2], inp.ego_length_m, inp.ego_width_m))
             agent_at = np.moveaxis(agents[:, steps], 0, 2)[None]                         # (1, S, D, N)
-            ttc_hit = shapely.intersects(ego_proj[..., None], agent_at) & ~ignored
-            kk, ss, dd, aa = np.nonzero(ttc_hit)
-            counted = ttc_counts(inp, proj, kk, ss, dd, aa, steps[ss, dd], self.ttc_cfg, self.cfg.behind_angle_deg)
-            per_step = np.zeros(proj.shape[:2], dtype=bool)                              # (K, S)
-            per_step[kk[counted], ss[counted]] = True
-            has = per_step.any(axis=1)
-            ttc = np.where(has, 0.0, 1.0)
-            ttc_step = np.where(has, np.argmax(per_step, axis=1), -1)
+            moving = (inp.ego_speed_mps[:, :proj.shape[1]] >= self.ttc_cfg.min_speed_mps)[..., None, None]
+            ttc_hit = shapely.intersects(ego_proj[..., None], agent_at) & ~ignored & moving
+            ttc_hit &= ag.valid.T[steps][None]                                            # (K, S, D, N)
+            kk, ss, dd, aa = np.nonzero(ttc_hit)                                          # ordered k, s, d, a
+            counted = ttc_counts(inp, kk, ss, aa, steps[ss, dd], self.ttc_cfg, self.cfg.behind_angle_deg)
+            ttc, ttc_step = first_counted_ttc_hits(kk, ss, aa, counted, lambda i: True, k_n)
         nc, kind, fault = nc_from_first_collisions(inp, first, self.cfg)
         return CollisionResult(nc, first, kind, fault, ttc, ttc_step, ignored, 0)

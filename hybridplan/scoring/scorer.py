@@ -21,7 +21,7 @@ from hybridplan.lanegraph import route_from_command
 from hybridplan.scene import FUTURE_TIMES_S, Route, Scene
 from hybridplan.scoring.agents import AgentTracks, Forecaster, make_forecaster, tracks_from_futures
 from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCollisionChecker
-from hybridplan.scoring.comfort import comfort_series_batch, history_poses
+from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
 from hybridplan.scoring.geometry import (AreaFlags, MapGeometry, RouteGeometry, area_flags, box_corners,
                                          red_light_entries)
@@ -31,7 +31,9 @@ from hybridplan.sim.simulate import InitialState, SimulatedStates, initial_state
 Mode = Literal["eval", "rank"]
 MULTIPLICATIVE = ("nc", "dac", "ddc", "tlc")
 WEIGHTED = ("ep", "ttc", "lk", "hc", "ec")
-HUMAN_FILTERED = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")
+HUMAN_FILTERED = ("nc", "dac", "ddc", "tlc", "ttc", "lk")
+"""What NAVSIM's human filter can mask: it scores the human future alone (so its EP is
+self-normalised, never 0) and without its past (so its HC is always 1), and never EC."""
 MAX_ABS_COORD_M = 1e4
 """Plans with a coordinate beyond this are treated like non-finite ones (invalid)."""
 
@@ -42,6 +44,8 @@ class ScoreTable:
 
     Invalid candidates (non-finite or absurd poses) score 0 everywhere and have `valid` False.
     Flags are per simulated state (K, 41); `states` are the simulated trajectories.
+    `ec_available` is False without a previous plan: EC then reads 1 and EPDMS leaves its weight
+    out (NAVSIM's final score drops EC's weight where there is no previous frame).
     """
 
     nc: np.ndarray
@@ -64,6 +68,7 @@ class ScoreTable:
     states: SimulatedStates = field(repr=False)
     collisions: CollisionResult = field(repr=False)
     mode: str = "eval"
+    ec_available: bool = True
 
     def __len__(self) -> int:
         return len(self.epdms)
@@ -79,17 +84,20 @@ class ScoreTable:
         return {m: float(getattr(self, m)[k]) for m in (*MULTIPLICATIVE, *WEIGHTED, "epdms")}
 
 
-def aggregate(metrics: Mapping[str, np.ndarray], weights) -> np.ndarray:
-    """EPDMS = NC·DAC·DDC·TLC × weighted mean of EP, TTC, LK, HC, EC."""
+def aggregate(metrics: Mapping[str, np.ndarray], weights, with_ec: bool = True) -> np.ndarray:
+    """EPDMS = NC·DAC·DDC·TLC × weighted mean of EP, TTC, LK, HC and, `with_ec`, EC."""
     mult = metrics["nc"] * metrics["dac"] * metrics["ddc"] * metrics["tlc"]
-    w = {m: getattr(weights, m) for m in WEIGHTED}
+    w = {m: getattr(weights, m) for m in WEIGHTED if with_ec or m != "ec"}
     total = sum(w.values())
-    return mult * sum(w[m] * metrics[m] for m in WEIGHTED) / total
+    if total <= 0:
+        return mult
+    return mult * sum(w[m] * metrics[m] for m in w) / total
 
 
 def apply_human_filter(table: ScoreTable, human: ScoreTable, weights) -> ScoreTable:
     """Set a metric to 1 for every candidate where the human future scores exactly 0 on it
-    (NC, DAC, DDC, TLC, EP, TTC, LK, HC; never EC), then re-aggregate."""
+    (`HUMAN_FILTERED`: NC, DAC, DDC, TLC, TTC, LK), then re-aggregate (NAVSIM v2.2, whose final
+    score follows the filtered sub-scores)."""
     updates = {}
     for m in HUMAN_FILTERED:
         if float(human.metric(m)[0]) == 0.0:
@@ -97,7 +105,7 @@ def apply_human_filter(table: ScoreTable, human: ScoreTable, weights) -> ScoreTa
     if not updates:
         return table
     merged = {m: updates.get(m, table.metric(m)) for m in (*MULTIPLICATIVE, *WEIGHTED)}
-    epdms = np.where(table.valid, aggregate(merged, weights), 0.0)
+    epdms = np.where(table.valid, aggregate(merged, weights, table.ec_available), 0.0)
     return replace(table, **updates, epdms=epdms)
 
 
@@ -113,6 +121,8 @@ class SceneContext:
     start: InitialState
     ego_length_m: float
     ego_width_m: float
+    rear_axle_offset_m: float
+    """Box centre to rear axle, where NAVSIM measures ahead / behind from."""
     history_xy_m: np.ndarray
     history_heading_rad: np.ndarray
     proposals: Proposals
@@ -191,9 +201,8 @@ class EPDMScorer:
         else:
             forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s)
         if self.mode == "eval":
-            truth = scene.require_truth()
-            route = truth.route
-            tracks = tracks_from_futures(scene.agents, truth.agent_futures)
+            route = scene.require_truth().route
+            tracks = tracks_from_futures(*scene.recorded_agents())
         else:
             route = None
             if geom.lanes:
@@ -207,15 +216,18 @@ class EPDMScorer:
         proposals = build_proposals(route_geom, start, scene.ego.length_m, scene.ego.width_m, scene.speed_limit_mps,
                                     forecast, red_light_stops(scene.map, route_geom), cfg.reference, cfg.sim.dt_s)
         objects = FclCollisionChecker.agent_objects(tracks) if isinstance(self.checker, FclCollisionChecker) else None
-        return SceneContext(self.mode, geom, route_geom, tracks, objects, start, scene.ego.length_m,
-                            scene.ego.width_m, hist_xy, hist_h, proposals)
+        return SceneContext(
+            mode=self.mode, geom=geom, route=route_geom, tracks=tracks, agent_objects=objects, start=start,
+            ego_length_m=scene.ego.length_m, ego_width_m=scene.ego.width_m,
+            rear_axle_offset_m=cfg.sim.vehicle.rear_axle_to_center_per_length * scene.ego.length_m,
+            history_xy_m=hist_xy, history_heading_rad=hist_h, proposals=proposals)
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None) -> ScoreTable:
         """Score K plans (K, 8, 3) of box-centre poses in the ego frame at t0.
 
         `previous` is the plan made 0.5 s earlier, (8, 3) in this scene's ego frame, for EC;
-        without it EC is 1.
+        without it EC reads 1 and EPDMS leaves EC's weight out (`ScoreTable.ec_available`).
         """
         plans = np.asarray(trajectories, dtype=np.float64)
         if plans.ndim == 2:
@@ -235,16 +247,16 @@ class EPDMScorer:
         normaliser = np.maximum(ctx.reference_progress_m, own)
         ep = np.where(normaliser > self.config.ep.min_normaliser_m,
                       np.clip(cand.progress_m / np.maximum(normaliser, 1e-9), 0.0, 1.0), 1.0)
-        ec = self._extended_comfort(scene, ctx, cand.states, previous)
+        ec, with_ec = self._extended_comfort(scene, ctx, cand.states, previous)
         metrics = {"nc": cand.nc, "dac": cand.dac, "ddc": cand.ddc, "tlc": cand.tlc, "ep": ep, "ttc": cand.ttc,
                    "lk": cand.lk, "hc": cand.hc, "ec": ec}
         metrics = {m: np.where(valid, v, 0.0) for m, v in metrics.items()}
-        epdms = np.where(valid, aggregate(metrics, self.config.weights), 0.0)
+        epdms = np.where(valid, aggregate(metrics, self.config.weights, with_ec), 0.0)
         f = cand.flags
         return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),
                           ep_normaliser_m=normaliser, non_drivable=f.non_drivable, multiple_lanes=f.multiple_lanes,
                           oncoming=f.oncoming, in_intersection=f.in_intersection, states=cand.states,
-                          collisions=cand.collisions, mode=self.mode)
+                          collisions=cand.collisions, mode=self.mode, ec_available=with_ec)
 
     def score_human(self, scene: Scene) -> ScoreTable:
         """The recorded human future scored by the same pipeline (eval mode only)."""
@@ -273,7 +285,9 @@ class EPDMScorer:
 
     @staticmethod
     def _collision_inputs(ctx: SceneContext, states: SimulatedStates, flags: AreaFlags) -> CollisionInputs:
-        return CollisionInputs(states.poses_xyh(), states.speed_mps, ctx.ego_length_m, ctx.ego_width_m,
+        heading = states.heading_rad[..., None]
+        rear = states.xy_m - ctx.rear_axle_offset_m * np.concatenate([np.cos(heading), np.sin(heading)], axis=-1)
+        return CollisionInputs(states.poses_xyh(), rear, states.speed_mps, ctx.ego_length_m, ctx.ego_width_m,
                                flags.multiple_lanes | flags.non_drivable,
                                flags.multiple_lanes | flags.non_drivable | flags.in_intersection, ctx.tracks)
 
@@ -389,28 +403,14 @@ class EPDMScorer:
         return ok.astype(np.float64)
 
     def _extended_comfort(self, scene: Scene, ctx: SceneContext, states: SimulatedStates,
-                          previous: np.ndarray | None) -> np.ndarray:
-        """EC against the previous plan's simulation over their common states (1 without one)."""
+                          previous: np.ndarray | None) -> tuple[np.ndarray, bool]:
+        """(EC (K,), available): `two_frame_comfort` against the previous plan simulated from the
+        recorded state 0.5 s earlier. Without a (finite) previous plan EC is 1 and not available."""
         k = len(states)
         if previous is None:
-            return np.ones(k)
+            return np.ones(k), False
         prev = np.asarray(previous, dtype=np.float64).reshape(1, len(FUTURE_TIMES_S), 3)
         if not np.all(np.isfinite(prev)) or np.any(np.abs(prev) >= MAX_ABS_COORD_M):
-            return np.ones(k)
-        cfg = self.config.extended_comfort
+            return np.ones(k), False
         prev_states = simulate_plans(prev, initial_state_at(scene.ego, -2), ctx.ego_length_m, self.config.sim)
-        n = cfg.overlap_states
-        shift = states.xy_m.shape[1] - n
-        cur = comfort_series_batch(states.xy_m, states.heading_rad, states.dt_s)
-        old = comfort_series_batch(prev_states.xy_m, prev_states.heading_rad, states.dt_s)
-
-        def rms(a, b):
-            return np.sqrt(np.mean((a[:, :n] - b[:, shift:shift + n]) ** 2, axis=1))
-
-        acc_c = np.hypot(cur["lon_accel_mps2"], cur["lat_accel_mps2"])
-        acc_o = np.hypot(old["lon_accel_mps2"], old["lat_accel_mps2"])
-        ok = rms(acc_c, acc_o) <= cfg.accel_rms_mps2
-        ok &= rms(cur["jerk_mps3"], old["jerk_mps3"]) <= cfg.jerk_rms_mps3
-        ok &= rms(cur["yaw_rate_radps"], old["yaw_rate_radps"]) <= cfg.yaw_rate_rms_radps
-        ok &= rms(cur["yaw_accel_radps2"], old["yaw_accel_radps2"]) <= cfg.yaw_accel_rms_radps2
-        return ok.astype(np.float64)
+        return two_frame_comfort(states, prev_states, self.config.extended_comfort), True

@@ -137,13 +137,20 @@ def test_ep_is_progress_over_the_best_reference(scorer):
 
 
 def test_aggregate_matches_formula(scorer):
+    """With a previous plan EC is weighted in (/16); without one NAVSIM's final score leaves EC's weight
+    out (/14; the known answer changed from EC = 1 over /16 when that rule was adopted)."""
     scene = straight_road()
-    table = scorer.score(scene, np.stack([constant_speed_plan(10.0), braking_plan(10.0, 6.0)]))
-    for k in range(2):
-        r = table.row(k)
-        expect = r["nc"] * r["dac"] * r["ddc"] * r["tlc"] * (5 * r["ep"] + 5 * r["ttc"] + 2 * r["lk"] + 2 * r["hc"]
-                                                             + 2 * r["ec"]) / 16
-        assert r["epdms"] == pytest.approx(expect)
+    plans = np.stack([constant_speed_plan(10.0), braking_plan(10.0, 6.0)])
+    t_prev = np.arange(1, 9) * 0.5
+    previous = np.column_stack([-5.0 + 10.0 * t_prev, np.zeros(8), np.zeros(8)])
+    for prev, with_ec in ((None, False), (previous, True)):
+        table = scorer.score(scene, plans, previous=prev)
+        assert table.ec_available == with_ec
+        for k in range(2):
+            r = table.row(k)
+            weighted = 5 * r["ep"] + 5 * r["ttc"] + 2 * r["lk"] + 2 * r["hc"]
+            weighted = (weighted + 2 * r["ec"]) / 16 if with_ec else weighted / 14
+            assert r["epdms"] == pytest.approx(r["nc"] * r["dac"] * r["ddc"] * r["tlc"] * weighted)
 
 
 def test_ttc_counts_agents_ahead_only(scorer):
