@@ -17,6 +17,9 @@ ttc:
   ahead_angle_deg: 30.0             # from the ego's rear axle (nuPlan is_agent_ahead)
   min_speed_mps: 0.005
 ddc: {window_steps: 11, full_score_below_m: 2.0, half_score_below_m: 6.0}
+lights:
+  yellow_stop_decel_mps2: 3.0       # t0 knowledge: yellow is red when the ego can stop before the line
+  stop_line_at_end_m: 1.0           # a line at the governed lane's end: its successors are the light's area
 ep: {min_normaliser_m: 5.0}
 lk: {max_offset_m: 0.5, max_steps: 20}
 history_comfort:

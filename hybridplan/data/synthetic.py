@@ -13,11 +13,12 @@ with constant acceleration (speed floored at 0). Lanes are 3.5 m wide unless tol
 | `junction_crossing` | a crossing road at x = 40 m with a car approaching from the right |
 | `oncoming_lane` | two lanes, the left one opposite direction, with an oncoming car |
 | `red_light` | a red light on the junction lane behind a stop line at x = 30 m |
+| `light_turning_red` | a light on the approach lane (stop line at its end, x = 30 m) turning yellow, then red |
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -191,6 +192,22 @@ def red_light(speed_mps: float = 8.0, state: LightState = LightState.RED) -> Sce
     light = TrafficLight(2, state, np.array([[30.0, half], [30.0, -half]]))
     return make_scene("red_light", [approach, junction, exit_], (1, 2, 3), straight(-50.0, 150.0, 0.0), speed_mps,
                       lights=(light,), intersection_ids=frozenset())
+
+
+def light_turning_red(speed_mps: float = 8.0, yellow_at_s: float = 1.0, red_at_s: float = 2.0) -> Scene:
+    """Approach lane 1 governed by a light whose stop line is its end (x = 30, CommonRoad style), junction
+    lane 2 to x = 45, exit lane 3. Recorded states: green, yellow from `yellow_at_s`, red from `red_at_s`."""
+    approach = lane_from_center(1, straight(-50.0, 30.0, 0.0), successors=(2,))
+    junction = lane_from_center(2, straight(30.0, 45.0, 0.0, 8), successors=(3,), predecessors=(1,))
+    exit_ = lane_from_center(3, straight(45.0, 150.0, 0.0), predecessors=(2,))
+    t = np.arange(AGENT_FUTURE_STEPS) * DT_S
+    states = np.where(t < yellow_at_s - 1e-9, LightState.GREEN,
+                      np.where(t < red_at_s - 1e-9, LightState.YELLOW, LightState.RED)).astype(np.int64)
+    half = LANE_WIDTH_M / 2
+    light = TrafficLight(1, LightState(int(states[0])), np.array([[30.0, half], [30.0, -half]]), light_id=7)
+    scene = make_scene("light_turning_red", [approach, junction, exit_], (1, 2, 3), straight(-50.0, 150.0, 0.0),
+                       speed_mps, lights=(light,), intersection_ids=frozenset({2}))
+    return replace(scene, truth=replace(scene.truth, light_states=states[None]))
 
 
 ALL_BUILDERS = {

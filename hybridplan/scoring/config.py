@@ -76,6 +76,18 @@ class DDCConfig(StrictModel):
     half_score_below_m: float = Field(6.0, ge=0)
 
 
+class LightsConfig(StrictModel):
+    """Traffic lights: what counts as red, and where a light's area begins."""
+
+    yellow_stop_decel_mps2: float = Field(3.0, gt=0)
+    """What the planner knows at t0 (rank mode, the reference proposals): a yellow light counts as
+    red when the ego can stop before its line at this deceleration, else as green. Eval mode
+    counts recorded red only (NAVSIM)."""
+    stop_line_at_end_m: float = Field(1.0, ge=0)
+    """A stop line this close to the governed lane's end (CommonRoad: the incoming lanelet) makes
+    the lane's successors the light's area; otherwise the area is the lane past the line."""
+
+
 class EPConfig(StrictModel):
     min_normaliser_m: float = Field(5.0, ge=0)
 
@@ -157,6 +169,7 @@ class ScoringConfig(StrictModel):
     collision: CollisionConfig = Field(default_factory=CollisionConfig)
     ttc: TTCConfig = Field(default_factory=TTCConfig)
     ddc: DDCConfig = Field(default_factory=DDCConfig)
+    lights: LightsConfig = Field(default_factory=LightsConfig)
     ep: EPConfig = Field(default_factory=EPConfig)
     lk: LKConfig = Field(default_factory=LKConfig)
     history_comfort: HistoryComfortConfig = Field(default_factory=HistoryComfortConfig)

@@ -1,5 +1,5 @@
 """Map-side geometry of one scene, built once and reused for every candidate: lane areas, lane
-neighbourhoods, route line, route-direction lanes, red-light lanes; and the per-state ego-area flags.
+neighbourhoods, route line, route-direction lanes; and the per-state ego-area flags.
 
 Point-in-lane tests use shapely 2's vectorised `contains_xy` on prepared lane polygons, each
 lane tested only on the points inside its bounding box.
@@ -14,7 +14,7 @@ import shapely
 from numba import njit
 
 from hybridplan.lanegraph import LaneIndex
-from hybridplan.scene import LightState, MapData, Route
+from hybridplan.scene import MapData, Route
 
 
 def box_corners(xy_m: np.ndarray, heading_rad: np.ndarray, length_m, width_m) -> np.ndarray:
@@ -103,7 +103,7 @@ def _edge_stubs(lane, length_m: float, at_end: bool, at_start: bool) -> list[np.
 
 
 class MapGeometry:
-    """Lane polygons (prepared), their chain neighbourhoods, intersection and red-light masks.
+    """Lane polygons (prepared), their chain neighbourhoods and the intersection mask.
 
     With `map_edge_extension_m` > 0 every lane in `map_edge_ends` continues straight for that
     length past its end, and every lane in `map_edge_starts` back before its start: the files are
@@ -147,8 +147,6 @@ class MapGeometry:
                     nb[i, j] = nb[j, i] = 1.0
         self.neighbourhood = nb
         self.intersection_mask = np.isin(self.lane_ids, list(map_data.intersection_lane_ids))
-        red = {int(tl.lane_id) for tl in map_data.traffic_lights if tl.state == LightState.RED}
-        self.red_cols = [self.col[i] for i in sorted(red) if i in self.col]
         self._lane_index: LaneIndex | None = None
 
     @property
@@ -360,19 +358,3 @@ def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray
         oncoming = np.ones((k, t), dtype=bool)
     oncoming &= bool(route.direction_ids)
     return AreaFlags(non_drivable, multiple, oncoming, inter)
-
-
-def red_light_entries(geom: MapGeometry, corners_xy_m: np.ndarray) -> np.ndarray:
-    """(K, T) bool: the ego box overlaps a red-light lane it did not already overlap at t = 0."""
-    k, t = corners_xy_m.shape[:2]
-    out = np.zeros((k, t), dtype=bool)
-    if not geom.red_cols:
-        return out
-    boxes = shapely.polygons(corners_xy_m.reshape(-1, 4, 2)).reshape(k, t)
-    for j in geom.red_cols:
-        poly = geom.polygons[j]
-        if poly.is_empty:
-            continue
-        hit = shapely.intersects(poly, boxes)
-        out |= hit & ~hit[:, :1]
-    return out

@@ -2,8 +2,8 @@
 
 Longitudinal motion runs in the route's arclength s. An agent (forecast box) leads a proposal
 at a step when it is ahead of the ego centre along the route and its box, measured across the
-route, overlaps the ego's lateral band on that proposal's offset path. Red-light lanes on the
-route and the route's end are stopped obstacles.
+route, overlaps the ego's lateral band on that proposal's offset path. The stop lines of red
+lights on the route ahead (`red_light_stops`) and the route's end are stopped obstacles.
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from hybridplan.scene import LightState, MapData
 from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import ReferenceConfig
 from hybridplan.scoring.geometry import RouteGeometry
+from hybridplan.scoring.lights import LightAreas
 from hybridplan.sim.simulate import N_STATES, STEPS_PER_POSE, InitialState
 
 
@@ -62,15 +62,12 @@ def _agents_along_route(route: RouteGeometry, tracks: AgentTracks, s_range: tupl
     return s, d, along, across, v_along, ok
 
 
-def red_light_stops(map_data: MapData, route: RouteGeometry) -> list[float]:
-    """Arclengths along the route where a red-light lane of the route begins."""
-    red = {tl.lane_id: tl for tl in map_data.traffic_lights if tl.state == LightState.RED}
-    out = []
-    for lid in route.route.lane_ids:
-        if lid in red:
-            mid = red[lid].stop_line_xy_m.mean(axis=0)
-            out.append(float(route.project(mid[None])[0]))
-    return out
+def red_light_stops(areas: LightAreas, known_red: np.ndarray, front_s_m: float) -> list[float]:
+    """Arclengths along the route of the stop lines that PDM-Closed stops at: lanes of the route
+    governed by a light that is red as the planner knows it at t0 (`lights.red_known_at_t0`: red,
+    or yellow with room to stop), whose line is still ahead of the ego's front."""
+    sel = areas.on_route & known_red & (areas.stop_s_m > front_s_m)
+    return sorted(float(s) for s in areas.stop_s_m[sel])
 
 
 def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: float, ego_width_m: float,

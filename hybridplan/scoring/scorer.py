@@ -23,8 +23,8 @@ from hybridplan.scoring.agents import AgentTracks, Forecaster, make_forecaster, 
 from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCollisionChecker
 from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
-from hybridplan.scoring.geometry import (AreaFlags, MapGeometry, RouteGeometry, area_flags, box_corners,
-                                         red_light_entries)
+from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags, box_corners
+from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
 from hybridplan.scoring.proposals import Proposals, build_proposals, red_light_stops
 from hybridplan.sim.simulate import InitialState, SimulatedStates, initial_state_at, simulate_plans
 
@@ -118,6 +118,9 @@ class SceneContext:
     route: RouteGeometry
     tracks: AgentTracks
     agent_objects: list
+    lights: LightAreas
+    red_steps: np.ndarray
+    """(J, 41) whether each counted light is red at each step (recorded in eval, t0 knowledge in rank)."""
     start: InitialState
     ego_length_m: float
     ego_width_m: float
@@ -213,11 +216,16 @@ class EPDMScorer:
         route_geom = RouteGeometry(geom, route)
         start = initial_state_at(scene.ego, -1)
         hist_xy, hist_h = history_poses(scene.ego, cfg.sim.dt_s, start.yaw_rate_radps)
+        lights = light_areas(scene, geom, route_geom, cfg.lights)
+        # the reference proposals stop for what PDM-Closed knows at t0, in both modes
+        front_s = float(route_geom.project(np.asarray(start.xy_m)[None])[0]) + scene.ego.length_m / 2
+        stops = red_light_stops(lights, red_known_at_t0(scene, lights, route_geom, cfg.lights), front_s)
         proposals = build_proposals(route_geom, start, scene.ego.length_m, scene.ego.width_m, scene.speed_limit_mps,
-                                    forecast, red_light_stops(scene.map, route_geom), cfg.reference, cfg.sim.dt_s)
+                                    forecast, stops, cfg.reference, cfg.sim.dt_s)
         objects = FclCollisionChecker.agent_objects(tracks) if isinstance(self.checker, FclCollisionChecker) else None
         return SceneContext(
-            mode=self.mode, geom=geom, route=route_geom, tracks=tracks, agent_objects=objects, start=start,
+            mode=self.mode, geom=geom, route=route_geom, tracks=tracks, agent_objects=objects, lights=lights,
+            red_steps=red_steps(scene, lights, route_geom, cfg.lights, self.mode), start=start,
             ego_length_m=scene.ego.length_m, ego_width_m=scene.ego.width_m,
             rear_axle_offset_m=cfg.sim.vehicle.rear_axle_to_center_per_length * scene.ego.length_m,
             history_xy_m=hist_xy, history_heading_rad=hist_h, proposals=proposals)
@@ -337,7 +345,7 @@ class EPDMScorer:
         corners, flags = self._flags(ctx, states)
         dac = (~flags.non_drivable.any(axis=1)).astype(np.float64)
         ddc = self._ddc(states.xy_m, flags)
-        tlc = (~red_light_entries(ctx.geom, corners).any(axis=1)).astype(np.float64)
+        tlc = (~red_light_entries(ctx.lights, ctx.red_steps, corners).any(axis=1)).astype(np.float64)
         inp = self._collision_inputs(ctx, states, flags)
         if isinstance(self.checker, FclCollisionChecker):
             col = self.checker.check(inp, ctx.agent_objects, with_ttc=with_ttc)
