@@ -18,15 +18,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from hybridplan.config import default_data_dir
-from hybridplan.scoring import EPDMScorer
-from hybridplan.scoring.audit import HumanAudit
-from hybridplan.scoring.oracle import ShapelyCollisionChecker
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))   # the checkout's code, not whatever hybridplan is installed
+
+from hybridplan.config import default_data_dir  # noqa: E402
+from hybridplan.scoring import EPDMScorer  # noqa: E402
+from hybridplan.scoring.audit import HumanAudit  # noqa: E402
+from hybridplan.scoring.oracle import ShapelyCollisionChecker  # noqa: E402
 
 CANDIDATES = 20
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -37,12 +38,12 @@ class AgentTracks:
     def __len__(self) -> int:
         return len(self.type)
 
-    @property
+    @cached_property
     def is_static(self) -> np.ndarray:
         """(N,) objects that are not road users (static objects, unknown types)."""
         return ~np.isin(self.type, [int(t) for t in ROAD_USERS])
 
-    @property
+    @cached_property
     def initial_speed_mps(self) -> np.ndarray:
         """(N,) speed at each agent's first valid step (0 for an agent never valid): what nuPlan's
         stopped-track test reads (the object as first seen in the horizon)."""

@@ -1,7 +1,8 @@
 """`PDMClosedPlanner`: the rule-based baseline and fallback planner (PDM-Closed-like).
 
 It reads only `scene.observation()`: the route from the command, lane-following forecasts (constant velocity off-lane),
-15 IDM proposals (3 lateral offsets × 5 target speeds), each tracked and scored by the
+15 IDM proposals (3 lateral offsets × 5 target speeds) that stop at the stop lines of red lights
+on the route (the t0 states; yellow where it can still stop), each tracked and scored by the
 rank-mode EPDMS scorer; the best-scoring proposal is returned.
 """
 

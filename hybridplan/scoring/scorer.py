@@ -1,9 +1,10 @@
 """EPDMS scorer: simulate K plans, test them against the map and the agents, aggregate the metrics.
 
 One scorer serves two uses:
-- ``mode="eval"``: agents are the recorded futures, the route is the truth route;
-- ``mode="rank"``: agents are forecasts from the boxes at t0, the route comes from the command;
-  `scene.truth` is never read.
+- ``mode="eval"``: agents are every recorded object of the horizon (`Scene.recorded_agents()`), light
+  states the recorded ones, the route is the truth route;
+- ``mode="rank"``: agents are forecasts from the boxes at t0, light states the t0 ones held, the
+  route comes from the command; `scene.truth` is never read.
 Per-scene geometry (lane polygons, route, agent tracks and FCL boxes, reference proposals and
 their scores) is built once per scene and mode and reused for every call on that scene.
 """
