@@ -31,12 +31,15 @@ class Weights(StrictModel):
 
 class CollisionConfig(StrictModel):
     stopped_ego_speed_mps: float = Field(0.05, ge=0)
-    stopped_agent_speed_mps: float = Field(0.005, ge=0)
+    stopped_agent_speed_mps: float = Field(0.05, ge=0)
+    """An agent at most this fast at its first recorded step is a stopped track (nuPlan's
+    `is_track_stopped`, 0.05 m/s; the spec's 0.005 is the TTC ego threshold)."""
     behind_angle_deg: float = Field(150.0, gt=0, le=180)
+    """Angle from the ego's rear axle heading to the agent centre beyond which the agent is behind."""
     at_fault_score: float = Field(0.0, ge=0, le=1)
-    """NC for an at-fault collision with a vehicle, pedestrian or bicycle."""
+    """NC for an at-fault collision with a road user: vehicle, motorcycle, bicycle, pedestrian."""
     static_object_score: float = Field(0.5, ge=0, le=1)
-    """NC for an at-fault collision with a static object (cone, barrier, generic object)."""
+    """NC for an at-fault collision with any other object: static objects and unknown types."""
     ignore_agents_overlapping_at_t0: bool = True
     """Agents whose box overlaps the ego box at t0 are data artefacts no plan can avoid."""
 
@@ -44,7 +47,9 @@ class CollisionConfig(StrictModel):
 class TTCConfig(StrictModel):
     deltas_s: list[float] = Field(default_factory=lambda: [0.0, 0.3, 0.6, 0.9])
     last_step: int = Field(31, ge=0, le=40)
-    ahead_angle_deg: float = Field(20.0, gt=0, le=180)
+    ahead_angle_deg: float = Field(30.0, gt=0, le=180)
+    """An agent is ahead when the angle from the ego's rear axle heading to its centre is below
+    this (nuPlan's `is_agent_ahead` default, which NAVSIM's TTC uses)."""
     min_speed_mps: float = Field(0.005, ge=0)
 
     @model_validator(mode="after")
@@ -61,13 +66,26 @@ class AreaConfig(StrictModel):
     """A corner in no lane but this close to one is on the road: adjacent lanelets of real maps
     leave sub-millimetre gaps between their shared bounds."""
     map_edge_extension_m: float = Field(100.0, ge=0)
-    """Lanes cut by the edge of the mapped area continue straight this far (0: not at all)."""
+    """Lanes cut by the edge of the mapped area continue straight this far past their end, and
+    back before their start (0: not at all)."""
 
 
 class DDCConfig(StrictModel):
     window_steps: int = Field(11, ge=2, le=41)
     full_score_below_m: float = Field(2.0, ge=0)
     half_score_below_m: float = Field(6.0, ge=0)
+
+
+class LightsConfig(StrictModel):
+    """Traffic lights: what counts as red, and where a light's area begins."""
+
+    yellow_stop_decel_mps2: float = Field(3.0, gt=0)
+    """What the planner knows at t0 (rank mode, the reference proposals): a yellow light counts as
+    red when the ego can stop before its line at this deceleration, else as green. Eval mode
+    counts recorded red only (NAVSIM)."""
+    stop_line_at_end_m: float = Field(1.0, ge=0)
+    """A stop line this close to the governed lane's end (CommonRoad: the incoming lanelet) makes
+    the lane's successors the light's area; otherwise the area is the lane past the line."""
 
 
 class EPConfig(StrictModel):
@@ -151,6 +169,7 @@ class ScoringConfig(StrictModel):
     collision: CollisionConfig = Field(default_factory=CollisionConfig)
     ttc: TTCConfig = Field(default_factory=TTCConfig)
     ddc: DDCConfig = Field(default_factory=DDCConfig)
+    lights: LightsConfig = Field(default_factory=LightsConfig)
     ep: EPConfig = Field(default_factory=EPConfig)
     lk: LKConfig = Field(default_factory=LKConfig)
     history_comfort: HistoryComfortConfig = Field(default_factory=HistoryComfortConfig)
