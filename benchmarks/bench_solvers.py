@@ -1,19 +1,21 @@
 """Benchmark of the `solvers` package on real human futures from the shared CommonRoad data.
 
 500 recorded ego futures (8 poses at 0.5 s, `hybridplan.data.load_commonroad`), each with
-N(0, 0.3 m) noise on x and y (seeds fixed), go through:
+N(0, 0.3 m) noise on x and y (seeds fixed), go through, one thread, over ALL calls (the
+requests whose recorded a₀ lies outside the comfort bound included):
 
-- OSQP direct: warm (one persistent `KinematicSmoother` over the whole sequence) and cold
-  (the workspace dropped before each call, so OSQP is set up again);
-- each qpsolvers back end (a fresh solver per call, so cold only);
-- the CasADi `BicycleRefiner`: warm (the Function built once, warm-started) and cold (the
-  NLP rebuilt per call, on the first 30 trajectories only: a rebuild alone takes ~0.1 s).
+- the smoother on OSQP and on DAQP (each one persistent `KinematicSmoother`, warm across the
+  sequence) and the CasADi `BicycleRefiner` (built once, warm), interleaved input by input, so
+  the ratios come from the same moments of a shared machine;
+- each qpsolvers back end (a fresh solver per call, so cold only), one after the other;
+- OSQP again with the scorer's ego history prepended to the comfort check (what the planner does).
 
-Times: OSQP's own run time (update or set-up, iterations, polish) and, beside it, the wall
-time of the whole `smooth` call (reference spline, row assembly, comfort check); qpsolvers and
-CasADi: wall time of the solver call. Comfort: the share of trajectories outside an EPDMS HC
-bound before (the noisy input on the 0.1 s grid) and after smoothing (the smoothed states, or
-the input itself where the smoother refused or failed).
+Times: the wall time of the whole call (reference, base, QP passes, exact comfort check) and,
+beside it, the solver's own time. Comfort: the share of trajectories outside an EPDMS HC bound
+before (the noisy input on the 0.1 s grid) and after smoothing, over the requests whose a₀ is
+inside the bound ("feasible"); with the history, a failure counts only where it reaches t ≥ 0
+(before that the recorded past alone decides). `raw_returned` counts results that are the
+input itself (the old smoother's answer to an infeasible QP).
 
 The last line printed is one JSON object. Run: ``.venv/bin/python benchmarks/bench_solvers.py``
 (``--n`` and ``--files`` change the sample; ``HYBRIDPLAN_DATA`` points at another data folder).
@@ -21,27 +23,31 @@ The last line printed is one JSON object. Run: ``.venv/bin/python benchmarks/ben
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import sys
-import time
-import warnings
-from pathlib import Path
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from solvers import BicycleRefiner, InitialState, KinematicSmoother, SmootherConfig  # noqa: E402
-from solvers.comfort import comfort_metrics, within_comfort  # noqa: E402
+from solvers import BicycleRefiner, ComfortBounds, InitialState, KinematicSmoother, SmootherConfig  # noqa: E402
+from solvers.comfort import comfort_metrics, comfort_series, within_comfort  # noqa: E402
 from solvers.trajectory import dense_reference  # noqa: E402
 
 NOISE_M = 0.3
 SEED_SAMPLE, SEED_NOISE = 0, 1
-BACKENDS = ("clarabel", "proxqp", "piqp", "qpsolvers:osqp")
+QPSOLVERS = ("clarabel", "proxqp", "piqp")
 
 
 def data_dir() -> Path:
@@ -49,10 +55,12 @@ def data_dir() -> Path:
     return Path(env) if env else ROOT.parent / "shared" / "data" / "commonroad"
 
 
-def load_samples(n: int, n_files: int) -> list[tuple[str, np.ndarray, np.ndarray, InitialState]]:
-    """(scene id, clean future, noisy future, ego state) for n scenes drawn from `n_files` files
-    spread over the sorted folder."""
+def load_samples(n: int, n_files: int) -> list[tuple[str, np.ndarray, np.ndarray, InitialState, np.ndarray]]:
+    """(scene id, clean future, noisy future, ego state, history (15, 3) as the scorer builds it)
+    for n scenes drawn from `n_files` files spread over the sorted folder."""
     from hybridplan.data import load_commonroad
+    from hybridplan.scoring.comfort import history_poses
+    from hybridplan.sim.simulate import initial_state_at
 
     files = sorted(data_dir().glob("*.xml"))
     if not files:
@@ -74,7 +82,8 @@ def load_samples(n: int, n_files: int) -> list[tuple[str, np.ndarray, np.ndarray
         noisy = clean.copy()
         noisy[:, :2] += noise.normal(0.0, NOISE_M, size=(len(clean), 2))
         ego = InitialState(max(0.0, float(scene.ego.speed_mps)), float(scene.ego.accel_mps2), 0.0)
-        out.append((scene.scene_id, clean, noisy, ego))
+        xy, heading = history_poses(scene.ego, 0.1, initial_state_at(scene.ego, -1).yaw_rate_radps)
+        out.append((scene.scene_id, clean, noisy, ego, np.column_stack([xy, heading])))
     return out
 
 
@@ -83,122 +92,109 @@ def ms(values) -> tuple[float, float]:
     return (float(np.median(arr)), float(np.percentile(arr, 95))) if len(arr) else (float("nan"),) * 2
 
 
-def run_smoother(smoother: KinematicSmoother, samples, cold: bool = False) -> list:
-    results = []
-    for _, _, noisy, ego in samples:
-        if cold:
-            smoother.reset()
-        results.append(smoother.smooth(noisy, ego))
-    return results
+def fails_after_t0(res, history: np.ndarray, bounds: ComfortBounds) -> bool:
+    """The history-prepended output leaves a bound at a sample at or after t0."""
+    full = np.vstack([history, res.dense_xyh])
+    series = comfort_series(full[:, :2], np.unwrap(full[:, 2]), 0.1)
+    after = slice(len(history), None)
+    lon = series["lon_accel_mps2"][after]
+    bad = np.any(lon <= bounds.lon_accel_min_mps2) or np.any(lon >= bounds.lon_accel_max_mps2)
+    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+        bad |= bool(np.any(np.abs(series[name][after]) >= getattr(bounds, name)))
+    return bool(bad)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", type=int, default=500)
     parser.add_argument("--files", type=int, default=12)
-    parser.add_argument("--casadi-cold", type=int, default=30)
     args = parser.parse_args()
 
     t_load = time.perf_counter()
     samples = load_samples(args.n, args.files)
     t_load = time.perf_counter() - t_load
-    cfg = SmootherConfig()
-    dt = cfg.dt_s
-
+    bounds = ComfortBounds()
+    dt = SmootherConfig().dt_s
+    feasible = np.array([bounds.lon_accel_min_mps2 < ego.accel_mps2 < bounds.lon_accel_max_mps2
+                         for *_, ego, _ in samples])
     before = []
-    for _, _, noisy, ego in samples:
+    for _, _, noisy, ego, _ in samples:
         ref_xy, ref_heading = dense_reference(noisy, 5, ego, dt)
-        before.append(not within_comfort(comfort_metrics(ref_xy, ref_heading, dt)))
+        before.append(not within_comfort(comfort_metrics(ref_xy, ref_heading, dt), bounds))
 
-    warm = run_smoother(KinematicSmoother(cfg), samples)
-    cold = run_smoother(KinematicSmoother(cfg), samples, cold=True)
-    solved = [r.success for r in warm]
-    refused = [r.status.value == "initial_state_infeasible" for r in warm]
-    after = [not (r.comfort_ok if r.success else within_comfort(r.comfort)) for r in warm]
-    after_solved = [not r.comfort_ok for r in warm if r.success]
-    deviation = [np.max(np.hypot(*(r.xyh[:, :2] - clean[:, :2]).T)) for r, (_, clean, _, _) in zip(warm, samples)
-                 if r.success]
-    noise_dev = [np.max(np.hypot(*(noisy[:, :2] - clean[:, :2]).T)) for r, (_, clean, noisy, _) in zip(warm, samples)
-                 if r.success]
-
-    rows = []
-
-    def add(name, mode, times, iters=None, ok=None):
-        med, p95 = ms(times)
-        it = f"{np.median(iters):.0f}" if iters else "-"
-        rate = f"{np.mean(ok):.3f}" if ok is not None else "-"
-        rows.append((name, mode, med, p95, it, rate))
-        return med, p95
-
-    ok_w = [r for r in warm if r.success]
-    osqp_warm = add("osqp (direct)", "warm", [r.solve_time_s for r in ok_w], [r.iterations for r in ok_w], solved)
-    osqp_warm_wall = add("osqp (direct)", "warm, whole call", [r.wall_time_s for r in ok_w])
-    ok_c = [r for r in cold if r.success]
-    osqp_cold = add("osqp (direct)", "cold", [r.solve_time_s for r in ok_c], [r.iterations for r in ok_c],
-                    [r.success for r in cold])
-    add("osqp (direct)", "cold, whole call", [r.wall_time_s for r in ok_c])
-
-    backend_stats = {}
-    objective_gap = {}
-    for backend in BACKENDS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = run_smoother(KinematicSmoother(SmootherConfig(backend=backend)), samples)
-        ok = [r for r in res if r.success]
-        med, p95 = add(backend, "cold (fresh solver)", [r.solve_time_s for r in ok], None, [r.success for r in res])
-        backend_stats[backend] = {"ms_median": med, "ms_p95": p95, "solved": float(np.mean([r.success for r in res]))}
-        gaps = [abs(a.objective - b.objective) / max(abs(b.objective), 1e-9) for a, b in zip(warm, res)
-                if a.success and b.success and a.passes == b.passes == 1]
-        objective_gap[backend] = float(np.median(gaps)) if gaps else float("nan")
-
+    # interleaved: OSQP, DAQP and CasADi on each input in turn
+    direct = {name: KinematicSmoother(SmootherConfig(backend=name)) for name in ("osqp", "daqp")}
     refiner = BicycleRefiner()
-    ref_res = [refiner.refine(noisy, ego) for _, _, noisy, ego in samples]
-    ok_r = [r for r in ref_res if r.success]
-    casadi = add("casadi/ipopt", "warm (built once)", [r.solve_time_s for r in ok_r], [r.iterations for r in ok_r],
-                 [r.success for r in ref_res])
-    cold_times = []
-    for _, _, noisy, ego in samples[: args.casadi_cold]:
+    results = {name: [] for name in direct}
+    casadi_wall, casadi_ok = [], []
+    for _, _, noisy, ego, _ in samples:
+        for name, smoother in direct.items():
+            results[name].append(smoother.smooth(noisy, ego))
         start = time.perf_counter()
-        BicycleRefiner().refine(noisy, ego)
-        cold_times.append(time.perf_counter() - start)
-    casadi_cold = add("casadi/ipopt", f"cold (rebuild, first {len(cold_times)})", cold_times)
+        casadi_ok.append(refiner.refine(noisy, ego).success)
+        casadi_wall.append(time.perf_counter() - start)
+    with_history = KinematicSmoother(SmootherConfig(backend="osqp"))
+    history_results = [with_history.smooth(noisy, InitialState(ego.speed_mps, ego.accel_mps2, 0.0, history))
+                       for _, _, noisy, ego, history in samples]
+    for name in QPSOLVERS:
+        smoother = KinematicSmoother(SmootherConfig(backend=name))
+        results[name] = [smoother.smooth(noisy, ego) for _, _, noisy, ego, _ in samples]
 
-    print(f"solvers benchmark: {len(samples)} human futures + N(0, {NOISE_M} m) noise, "
-          f"{args.files} files loaded in {t_load:.1f} s; {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} CPUs")
-    print(f"{'solver':<18}{'mode':<30}{'median ms':>10}{'p95 ms':>10}{'iters':>8}{'solved':>8}")
-    for name, mode, med, p95, it, rate in rows:
-        print(f"{name:<18}{mode:<30}{med:>10.3f}{p95:>10.3f}{it:>8}{rate:>8}")
-    statuses = {}
-    for r in warm:
-        statuses[r.status.value] = statuses.get(r.status.value, 0) + 1
-    print(f"smoother statuses: {statuses}; passes: "
-          f"{ {p: sum(r.passes == p for r in ok_w) for p in sorted({r.passes for r in ok_w})} }")
-    print(f"comfort violations: before {np.mean(before):.3f}, after {np.mean(after):.3f} "
-          f"(solved only: {np.mean(after_solved):.4f}, {sum(after_solved)} of {len(after_solved)}); "
-          f"refused (a0 outside the HC bound) {np.mean(refused):.3f}, QP infeasible or failed "
-          f"{np.mean([not s and not f for s, f in zip(solved, refused)]):.3f}")
-    print(f"max distance to the clean human future (solved): noisy input median {np.median(noise_dev):.3f} m, "
-          f"smoothed median {np.median(deviation):.3f} m")
-    print(f"objective gap to direct OSQP (median relative, one-pass cases): {objective_gap}")
+    rows, stats = [], {}
+    for name, res in results.items():
+        call, solve = ms([r.wall_time_s for r in res]), ms([r.solve_time_s for r in res])
+        ok = np.array([r.comfort_ok for r in res])
+        stats[name] = {
+            "call_ms_median": call[0], "call_ms_p95": call[1], "solve_ms_median": solve[0], "solve_ms_p95": solve[1],
+            "iterations_median": float(np.median([r.iterations for r in res])),
+            "passes_mean": float(np.mean([r.passes for r in res])),
+            "violations_after_feasible": float(np.mean(~ok[feasible])),
+            "raw_returned": int(sum(np.array_equal(r.xyh, s[2]) for r, s in zip(res, samples))),
+            "solved": float(np.mean([r.success for r in res])),
+        }
+        rows.append((name, "warm" if name in direct else "cold (fresh solver)", *call, *solve,
+                     stats[name]["iterations_median"], stats[name]["violations_after_feasible"]))
+    casadi = ms(casadi_wall)
+    rows.append(("casadi/ipopt", "warm (built once)", *casadi, *casadi, float("nan"), float("nan")))
+    fastest = min(stats, key=lambda name: stats[name]["call_ms_median"])
+    hist_fail = np.array([fails_after_t0(r, s[4], bounds) for r, s in zip(history_results, samples)])
+    osqp = results["osqp"]
+    objective_gap = {name: float(np.median([abs(a.objective - b.objective) / max(abs(b.objective), 1e-9)
+                                            for a, b in zip(osqp, results[name])])) for name in results}
+
+    print(f"solvers benchmark: {len(samples)} human futures + N(0, {NOISE_M} m) noise, {args.files} files loaded "
+          f"in {t_load:.1f} s; {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, one thread; "
+          f"{int(np.sum(~feasible))} requests with a0 outside the comfort bound")
+    print(f"{'back end':<14}{'mode':<22}{'call ms':>9}{'p95':>9}{'solve ms':>10}{'p95':>9}{'iters':>7}"
+          f"{'viol.':>8}")
+    for name, mode, c_med, c_p95, s_med, s_p95, it, viol in rows:
+        print(f"{name:<14}{mode:<22}{c_med:>9.3f}{c_p95:>9.3f}{s_med:>10.3f}{s_p95:>9.3f}{it:>7.0f}{viol:>8.4f}")
+    passes = np.bincount([r.passes for r in osqp])
+    print(f"osqp passes per call: { {p: int(c) for p, c in enumerate(passes) if c} }; comfort violations: before "
+          f"{np.mean(before):.3f}, after (feasible, osqp) {stats['osqp']['violations_after_feasible']:.4f}; with the "
+          f"history, failing at t >= 0: {np.mean(hist_fail[feasible]):.4f} of feasible requests "
+          f"(failing anywhere: {np.mean([not r.comfort_ok for r in history_results]):.3f})")
+    print(f"objective gap to OSQP (median relative): {objective_gap}")
     summary = {
         "n": len(samples),
-        "osqp_warm_ms_median": osqp_warm[0],
-        "osqp_warm_ms_p95": osqp_warm[1],
-        "osqp_warm_wall_ms_median": osqp_warm_wall[0],
-        "osqp_cold_ms_median": osqp_cold[0],
-        "osqp_cold_ms_p95": osqp_cold[1],
+        "osqp_call_ms_median": stats["osqp"]["call_ms_median"],
+        "osqp_call_ms_p95": stats["osqp"]["call_ms_p95"],
+        "osqp_solve_ms_median": stats["osqp"]["solve_ms_median"],
+        "daqp_call_ms_median": stats["daqp"]["call_ms_median"],
+        "daqp_call_ms_p95": stats["daqp"]["call_ms_p95"],
+        "fastest_backend": fastest,
+        "fastest_call_ms_median": stats[fastest]["call_ms_median"],
         "casadi_ms_median": casadi[0],
         "casadi_ms_p95": casadi[1],
-        "casadi_cold_ms_median": casadi_cold[0],
-        "speedup_vs_casadi": casadi[0] / osqp_warm[0],
-        "speedup_vs_casadi_whole_call": casadi[0] / osqp_warm_wall[0],
-        "qpsolvers": backend_stats,
+        "speedup_vs_casadi": casadi[0] / stats["osqp"]["call_ms_median"],
+        "speedup_fastest_vs_casadi": casadi[0] / stats[fastest]["call_ms_median"],
         "violations_before": float(np.mean(before)),
-        "violations_after": float(np.mean(after)),
-        "violations_after_solved": float(np.mean(after_solved)),
-        "solved": float(np.mean(solved)),
-        "refused_initial_state": float(np.mean(refused)),
+        "violations_after_feasible": stats["osqp"]["violations_after_feasible"],
+        "violations_after_feasible_history_t0": float(np.mean(hist_fail[feasible])),
+        "raw_returned": int(sum(s["raw_returned"] for s in stats.values())),
+        "infeasible_requests": int(np.sum(~feasible)),
+        "casadi_solved": float(np.mean(casadi_ok)),
+        "backends": stats,
     }
     print(json.dumps(summary))
 

@@ -8,26 +8,31 @@ smoother:                     # solvers.KinematicSmoother
   w_ref: 1.0                  # weight of sum |p - p_ref|^2 (m^2)
   w_acc: 0.02                 # weight of sum |a|^2 ((m/s^2)^2)
   w_jerk: 0.001               # weight of sum |(a_k+1 - a_k)/dt|^2 ((m/s^3)^2)
-  corridor_lon_m: 1.5         # corridor half-length along the reference heading
-  corridor_lat_m: 1.0         # corridor half-width across it
-  comfort_margin: 0.8         # fraction of each EPDMS comfort bound the QP may use
+  corridor_lon_m: 1.5         # soft corridor half-length along the base heading
+  corridor_lat_m: 1.0         # soft corridor half-width across it
+  comfort_margin: 0.8         # fraction of each EPDMS comfort bound (from configs/scoring.yaml) the rows use
+  comfort_weight: 1.0e+5      # rho of the comfort rows' penalty rho/2 w^2 (w: violation / bound)
+  corridor_weight: 10.0       # rho of the corridor rows' (comfort wins where both cannot hold)
   heading_speed_floor_mps: 1.0  # below about this speed the heading leans on the reference
-  max_passes: 3               # extra passes (strict rows, relinearised) only if the comfort check fails
-  backend: osqp               # osqp (direct, persistent, warm) | clarabel | proxqp | piqp | qpsolvers:osqp
-  fallback_backend: clarabel  # re-solves a pass OSQP ends at max_iter or off a hard row (none: keep OSQP's)
+  max_slip: 0.3               # lateral speed across the base heading per unit forward speed (soft)
+  max_passes: 5               # later passes (relinearised, rows tightened) only if the exact comfort check fails
+  tighten: 0.9                # a failing row's bound is scaled by tighten x bound / value
+  backend: osqp               # osqp | daqp (direct, persistent, warm) | clarabel | proxqp | piqp | qpsolvers:osqp | qpsolvers:daqp
   backend_eps: 1.0e-7         # absolute tolerance given to the qpsolvers back ends
-  hard_tol: 1.0e-4            # initial-state/corridor/no-reversing violation above which the fallback re-solves
   osqp:
-    eps_abs: 1.0e-3
-    eps_rel: 1.0e-3
-    max_iter: 1000              # then the fallback back end takes over
-    polishing: true
+    eps_abs: 1.0e-2            # rows are fractions of their bound; the margin is 20 %
+    eps_rel: 1.0e-2
+    max_iter: 4000
+    polishing: false          # polishing factorises a reduced system every call
     warm_starting: true
-    adaptive_rho: true
-    adaptive_rho_interval: 0  # 0: OSQP picks it from the set-up time
-    check_termination: 5
+    adaptive_rho: true        # refactorises only when OSQP changes rho; fixed rho: 2.5x the iterations
+    adaptive_rho_interval: 0
+    check_termination: 10
     scaling: 10
     rho: 0.1
+  daqp:
+    primal_tol: 1.0e-6
+    iter_limit: 1000
 
 refiner:                      # solvers.BicycleRefiner (CasADi Opti + IPOPT)
   dt_s: 0.1

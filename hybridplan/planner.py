@@ -143,9 +143,10 @@ class HybridPlanner:
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config)), mode="rank")
         self.smoother = None
         if config.smoother.enabled:
-            from solvers import KinematicSmoother, SolverConfig
+            from solvers import ComfortBounds, KinematicSmoother, SolverConfig
 
-            self.smoother = KinematicSmoother(SolverConfig.from_yaml(resolve_path(config.smoother.config)).smoother)
+            self.smoother = KinematicSmoother(SolverConfig.from_yaml(resolve_path(config.smoother.config)).smoother,
+                                              ComfortBounds(**self.scorer.config.history_comfort.model_dump()))
 
     @classmethod
     def from_config(cls, source: str | Path | Mapping | None = None,
@@ -270,14 +271,24 @@ class HybridPlanner:
             return raw, False
         from solvers import InitialState
 
+        history = None
+        if self.config.scorer.enabled:  # the scorer's HC history, so the smoother checks what it scores
+            try:
+                ctx = self.scorer.context(scene)
+                history = np.column_stack([ctx.history_xy_m, ctx.history_heading_rad])
+            except Exception as exc:
+                fallbacks.append(f"smoother_history_unavailable: {type(exc).__name__}: {exc}")
         try:
-            res = self.smoother.smooth(raw, InitialState(max(0.0, scene.ego.speed_mps), scene.ego.accel_mps2, 0.0))
+            res = self.smoother.smooth(raw, InitialState(max(0.0, scene.ego.speed_mps), scene.ego.accel_mps2, 0.0,
+                                                         history))
         except Exception as exc:
             fallbacks.append(f"smoother_failed: {type(exc).__name__}: {exc}")
             return raw, False
         if not res.success:
             fallbacks.append(f"smoother_failed: {res.status.value}; raw winner kept")
             return raw, False
+        if not res.comfort_ok:
+            fallbacks.append("smoother_best_effort: comfort bounds not met")
         out = np.asarray(res.xyh, dtype=np.float64)
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:

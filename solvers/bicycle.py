@@ -22,18 +22,22 @@ The NLP is written once with `casadi.Opti`, reference and initial state as `opti
 and turned into one `casadi.Function` (``opti.to_function``), so a call only passes new
 parameter values and the warm start: states from the reference, controls from the previous
 solution. IPOPT runs with the exact Hessian, ``expand=True`` (SX graph) and no output.
+CasADi is imported when the first refiner is built, not with the package.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from solvers.config import RefinerConfig
 from solvers.trajectory import InitialState, check_poses, dense_reference, wrap_angle
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 __all__ = ["RefineResult", "BicycleRefiner"]
 
@@ -106,8 +110,11 @@ class BicycleRefiner:
         return RefineResult(dense[step::step].copy(), dense, states[3].copy(), controls[0].copy(),
                             controls[1].copy(), status, True, iterations, elapsed, float(objective))
 
-    def _build(self) -> ca.Function:
-        """The NLP as one Function (ref, x0, a0, X_init, U_init) -> (X, U, J)."""
+    def _build(self) -> "ca.Function":
+        """The NLP as one Function (ref, x0, a0, X_init, U_init) -> (X, U, J). CasADi is imported
+        here, so that importing `solvers` does not pay for it."""
+        import casadi as ca
+
         cfg = self.config
         n, dt = cfg.steps, cfg.dt_s
         opti = ca.Opti()

@@ -37,6 +37,9 @@ __all__ = [
     "comfort_series",
     "comfort_metrics",
     "comfort_violations",
+    "metrics_of_series",
+    "raw_body_accel",
+    "series_from_raw",
     "within_comfort",
 ]
 
@@ -46,11 +49,17 @@ YAW_RATE_WINDOW, YAW_RATE_ORDER = 5, 2
 YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER = 5, 3
 MIN_SAMPLES = YAW_ACCEL_ORDER + 1
 """Fewest samples for which every filter is defined (window clipped to the length > order)."""
+ABS_METRICS = ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2")
+"""The metrics bounded in absolute value (the longitudinal acceleration has a min and a max)."""
 
 
 @dataclass(frozen=True)
 class ComfortBounds:
-    """EPDMS HC bounds (NAVSIM v2 defaults). Values must stay strictly inside."""
+    """EPDMS HC bounds (NAVSIM v2 defaults). Values must stay strictly inside.
+
+    The defaults are the project's one definition of these numbers: the scoring config
+    (`hybridplan.scoring.config.HistoryComfortConfig`) takes its defaults from here, and the
+    planner hands the smoother the bounds of the scoring config it ranks with."""
 
     lon_accel_min_mps2: float = -4.05
     lon_accel_max_mps2: float = 2.40
@@ -80,10 +89,14 @@ class ComfortOperators:
 
     gradient: np.ndarray
     """``np.gradient(·, dt, edge_order=2)``."""
+    second: np.ndarray
+    """``gradient @ gradient``: the raw acceleration of positions."""
     accel_smooth: np.ndarray
     """``savgol_filter(·, 8, 2)`` (window clipped to n)."""
     jerk: np.ndarray
     """``savgol_filter(·, 15, 2, deriv=1, delta=dt)``."""
+    jerk_of_raw: np.ndarray
+    """``jerk @ accel_smooth``: the jerk of a raw acceleration series."""
     yaw_rate: np.ndarray
     """``savgol_filter(·, 5, 2, deriv=1, delta=dt)``."""
     yaw_accel: np.ndarray
@@ -102,11 +115,17 @@ def comfort_operators(n: int, dt_s: float) -> ComfortOperators:
     if n < MIN_SAMPLES:
         raise ValueError(f"n: need at least {MIN_SAMPLES} samples, got {n}")
     gradient = np.gradient(np.eye(n), dt_s, axis=0, edge_order=2)
-    gradient.setflags(write=False)
+    smooth = _savgol_matrix(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s)
+    jerk = _savgol_matrix(n, JERK_WINDOW, JERK_ORDER, 1, dt_s)
+    second, jerk_of_raw = gradient @ gradient, jerk @ smooth
+    for matrix in (gradient, second, jerk_of_raw):
+        matrix.setflags(write=False)
     return ComfortOperators(
         gradient=gradient,
-        accel_smooth=_savgol_matrix(n, ACCEL_WINDOW, ACCEL_ORDER, 0, dt_s),
-        jerk=_savgol_matrix(n, JERK_WINDOW, JERK_ORDER, 1, dt_s),
+        second=second,
+        accel_smooth=smooth,
+        jerk=jerk,
+        jerk_of_raw=jerk_of_raw,
         yaw_rate=_savgol_matrix(n, YAW_RATE_WINDOW, YAW_RATE_ORDER, 1, dt_s),
         yaw_accel=_savgol_matrix(n, YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER, 2, dt_s),
     )
@@ -137,19 +156,30 @@ def comfort_series(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> di
     """
     xy, heading = _check_inputs(xy_m, heading_rad, dt_s)
     ops = comfort_operators(len(xy), float(dt_s))
-    accel_xy = ops.gradient @ (ops.gradient @ xy)
-    cos_h, sin_h = np.cos(heading), np.sin(heading)
-    lon_raw = cos_h * accel_xy[:, 0] + sin_h * accel_xy[:, 1]
-    lat_raw = -sin_h * accel_xy[:, 0] + cos_h * accel_xy[:, 1]
-    lon_accel = ops.accel_smooth @ lon_raw
-    unwrapped = np.unwrap(heading)
+    return series_from_raw(ops, *raw_body_accel(ops, xy, heading), np.unwrap(heading))
+
+
+def raw_body_accel(ops: ComfortOperators, xy_m: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unfiltered (longitudinal, lateral) acceleration the metric starts from: the
+    positions' second gradient projected on each pose's heading axes. No input checks."""
+    accel_xy = ops.second @ xy_m
+    cos_h, sin_h = np.cos(heading_rad), np.sin(heading_rad)
+    return (cos_h * accel_xy[:, 0] + sin_h * accel_xy[:, 1],
+            cos_h * accel_xy[:, 1] - sin_h * accel_xy[:, 0])
+
+
+def series_from_raw(ops: ComfortOperators, lon_raw: np.ndarray, lat_raw: np.ndarray,
+                    unwrapped_heading_rad: np.ndarray) -> dict[str, np.ndarray]:
+    """`comfort_series` from the raw body accelerations and the unwrapped heading (no checks)."""
+    smooth = ops.accel_smooth @ np.column_stack([lon_raw, lat_raw, np.hypot(lon_raw, lat_raw)])
+    jerk = ops.jerk @ smooth[:, 0::2]
     return {
-        "lon_accel_mps2": lon_accel,
-        "lat_accel_mps2": ops.accel_smooth @ lat_raw,
-        "jerk_mps3": ops.jerk @ (ops.accel_smooth @ np.hypot(lon_raw, lat_raw)),
-        "lon_jerk_mps3": ops.jerk @ lon_accel,
-        "yaw_rate_radps": ops.yaw_rate @ unwrapped,
-        "yaw_accel_radps2": ops.yaw_accel @ unwrapped,
+        "lon_accel_mps2": smooth[:, 0],
+        "lat_accel_mps2": smooth[:, 1],
+        "jerk_mps3": jerk[:, 1],
+        "lon_jerk_mps3": jerk[:, 0],
+        "yaw_rate_radps": ops.yaw_rate @ unwrapped_heading_rad,
+        "yaw_accel_radps2": ops.yaw_accel @ unwrapped_heading_rad,
     }
 
 
@@ -159,12 +189,16 @@ def comfort_metrics(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> d
     Keys: ``lon_accel_min_mps2``, ``lon_accel_max_mps2`` and the largest absolute values
     ``lat_accel_mps2``, ``jerk_mps3``, ``lon_jerk_mps3``, ``yaw_rate_radps``, ``yaw_accel_radps2``.
     """
-    series = comfort_series(xy_m, heading_rad, dt_s)
+    return metrics_of_series(comfort_series(xy_m, heading_rad, dt_s))
+
+
+def metrics_of_series(series: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """The extremes `comfort_metrics` reports, of series from `comfort_series`."""
     metrics = {
         "lon_accel_min_mps2": float(series["lon_accel_mps2"].min()),
         "lon_accel_max_mps2": float(series["lon_accel_mps2"].max()),
     }
-    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+    for name in ABS_METRICS:
         metrics[name] = float(np.abs(series[name]).max())
     return metrics
 
@@ -176,7 +210,7 @@ def comfort_violations(metrics: Mapping[str, float], bounds: ComfortBounds = Com
         bad.append("lon_accel_min_mps2")
     if not metrics["lon_accel_max_mps2"] < bounds.lon_accel_max_mps2:
         bad.append("lon_accel_max_mps2")
-    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+    for name in ABS_METRICS:
         if not metrics[name] < getattr(bounds, name):
             bad.append(name)
     return bad

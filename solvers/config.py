@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Mapping, TypeVar, get_type_hints
 
-__all__ = ["SolverConfigError", "OsqpSettings", "SmootherConfig", "RefinerConfig", "SolverConfig"]
+__all__ = ["SolverConfigError", "OsqpSettings", "DaqpSettings", "BACKENDS", "SmootherConfig", "RefinerConfig",
+           "SolverConfig"]
 
 T = TypeVar("T")
 
@@ -84,13 +85,20 @@ def _positive(obj: object, *names: str) -> None:
 class OsqpSettings:
     """OSQP settings of the direct smoother path (also passed to OSQP through qpsolvers)."""
 
-    eps_abs: float = 1e-3
-    eps_rel: float = 1e-3
-    max_iter: int = 1000
-    polishing: bool = True
+    eps_abs: float = 1e-2
+    """Rows are in fractions of their bound and the smoother keeps a margin of a fifth of each
+    bound, so 1% is far inside what the comfort check can notice (the output is rebuilt from
+    the accelerations, so nothing else depends on the tolerance)."""
+    eps_rel: float = 1e-2
+    max_iter: int = 4000
+    polishing: bool = False
+    """Polishing factorises a reduced system each call, the cost a constant matrix avoids."""
     warm_starting: bool = True
+    """Start from the previous call's primal and dual solution (same matrices, always valid)."""
     adaptive_rho: bool = True
-    check_termination: int = 5
+    """OSQP refactorises only when it changes rho (the matrices never change); a fixed rho
+    needs about 2.5 times the iterations on this QP."""
+    check_termination: int = 10
     """Iterations between convergence checks (OSQP's default is 25)."""
     adaptive_rho_interval: int = 0
     """Iterations between rho updates (0: OSQP chooses from the set-up time)."""
@@ -110,11 +118,27 @@ class OsqpSettings:
 
 
 @dataclass(frozen=True)
+class DaqpSettings:
+    """DAQP settings of the direct smoother path."""
+
+    primal_tol: float = 1e-6
+    iter_limit: int = 1000
+
+    def __post_init__(self):
+        _positive(self, "primal_tol", "iter_limit")
+
+
+BACKENDS = ("osqp", "daqp", "clarabel", "proxqp", "piqp", "qpsolvers:osqp", "qpsolvers:clarabel",
+            "qpsolvers:proxqp", "qpsolvers:piqp", "qpsolvers:daqp")
+"""`SmootherConfig.backend` values: direct OSQP or DAQP (persistent, warm), or a qpsolvers solver."""
+
+
+@dataclass(frozen=True)
 class SmootherConfig:
-    """`KinematicSmoother` settings: QP weights, corridor, comfort margin, back end, OSQP."""
+    """`KinematicSmoother` settings: QP weights, corridor, comfort margin, passes, back end."""
 
     dt_s: float = 0.1
-    """Time step of the QP's positions (t = 0, dt, ..., horizon)."""
+    """Time step of the QP's samples (t = 0, dt, ..., horizon)."""
     horizon_s: float = 4.0
     w_acc: float = 0.02
     """Weight of Σ‖acceleration‖² ((m/s²)²) over the samples."""
@@ -123,49 +147,50 @@ class SmootherConfig:
     w_ref: float = 1.0
     """Weight of Σ‖p − p_ref‖² (m²)."""
     corridor_lon_m: float = 1.5
-    """Half-length of the corridor box along the reference heading."""
+    """Half-length of the (soft) corridor box along the base heading."""
     corridor_lat_m: float = 1.0
-    """Half-width of the corridor box across the reference heading."""
+    """Half-width of the (soft) corridor box across the base heading."""
     comfort_margin: float = 0.8
-    """Fraction of each EPDMS comfort bound the QP may use."""
+    """Fraction of each EPDMS comfort bound the QP's rows may use."""
+    comfort_weight: float = 1.0e5
+    """ρ of the comfort rows' penalty ρ/2·w², w the violation as a fraction of the row's bound."""
+    corridor_weight: float = 10.0
+    """ρ of the corridor rows' penalty: far below `comfort_weight`, so the output leaves the
+    corridor where the reference itself is not comfortable within it."""
     heading_speed_floor_mps: float = 1.0
     """Below this speed the output heading leans back on the reference heading."""
-    max_passes: int = 3
-    """QP solves per call: a pass after the first runs only when the comfort check fails, with
-    the bounds relinearised around the previous pass."""
+    max_slip: float = 0.3
+    """Largest lateral speed across the base heading per unit forward speed (soft): a car does
+    not slide sideways, least of all at rest."""
+    max_passes: int = 5
+    """QP solves per call: a pass after the first runs only when the exact comfort check fails,
+    relinearised around the previous pass and with the rows tightened where the check failed."""
+    tighten: float = 0.9
+    """A failing row's bound is scaled by tighten × bound / value of the failing metric."""
     backend: str = "osqp"
-    """"osqp" (direct, persistent, warm-started) or a qpsolvers solver name ("clarabel",
-    "proxqp", "piqp", "qpsolvers:osqp")."""
-    fallback_backend: str = "clarabel"
-    """qpsolvers back end for a pass that OSQP ends without a solution or an infeasibility
-    proof (maximum iterations), or with a hard row off by more than `hard_tol`; "none" keeps
-    OSQP's answer."""
+    """One of `BACKENDS`: "osqp" / "daqp" (direct, persistent, warm-started) or a qpsolvers
+    solver ("clarabel", "proxqp", "piqp", "qpsolvers:osqp", ...)."""
     backend_eps: float = 1e-7
     """Absolute tolerance handed to qpsolvers back ends other than OSQP."""
-    hard_tol: float = 1e-4
-    """Largest violation of the initial state, the corridor or no-reversing (m, m/s, m/s²)
-    accepted from OSQP (exceeded only where polishing failed) before the pass goes to
-    `fallback_backend`."""
     osqp: OsqpSettings = field(default_factory=OsqpSettings)
+    daqp: DaqpSettings = field(default_factory=DaqpSettings)
 
     def __post_init__(self):
         _positive(self, "dt_s", "horizon_s", "w_acc", "w_jerk", "w_ref", "corridor_lon_m",
-                  "corridor_lat_m", "heading_speed_floor_mps", "backend_eps", "hard_tol")
+                  "corridor_lat_m", "heading_speed_floor_mps", "backend_eps", "comfort_weight", "corridor_weight",
+                  "max_slip")
         steps = self.horizon_s / self.dt_s
         _require(self, "horizon_s", abs(steps - round(steps)) < 1e-9 and round(steps) >= 4,
                  "must be a whole number (>= 4) of dt_s steps")
         _require(self, "comfort_margin", 0 < self.comfort_margin <= 1, "must be in (0, 1]")
+        _require(self, "tighten", 0 < self.tighten < 1, "must be in (0, 1)")
         _require(self, "max_passes", isinstance(self.max_passes, int) and self.max_passes >= 1,
                  "must be an integer >= 1")
-        allowed = ("osqp", "clarabel", "proxqp", "piqp", "qpsolvers:osqp", "qpsolvers:clarabel",
-                   "qpsolvers:proxqp", "qpsolvers:piqp")
-        _require(self, "backend", self.backend in allowed, f"must be one of {', '.join(allowed)}")
-        fallbacks = ("none", "clarabel", "proxqp", "piqp")
-        _require(self, "fallback_backend", self.fallback_backend in fallbacks, f"must be one of {', '.join(fallbacks)}")
+        _require(self, "backend", self.backend in BACKENDS, f"must be one of {', '.join(BACKENDS)}")
 
     @property
     def steps(self) -> int:
-        """Number of QP steps N (N + 1 positions)."""
+        """Number of QP steps N (N + 1 samples)."""
         return int(round(self.horizon_s / self.dt_s))
 
     @classmethod

@@ -11,7 +11,8 @@ full symmetric P by default and rejects a non-symmetric one, unless the caller s
 triangle it stores (``triangle="upper"`` or ``"lower"``).
 
 qpsolvers builds a fresh solver per call and returns no solution unless solved; equality rows
-go to it as equalities ``A x = b`` and only the inequality rows become ``G x ≤ h``.
+go to it as equalities ``A x = b`` and only the inequality rows become ``G x ≤ h``. It is
+imported on first use (it imports every installed solver).
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ from typing import Literal, Mapping
 
 import numpy as np
 import osqp
-import qpsolvers
 import scipy.sparse as sp
 
 __all__ = [
@@ -45,7 +45,7 @@ __all__ = [
 
 Triangle = Literal["full", "upper", "lower"]
 
-QPSOLVERS_BACKENDS = ("clarabel", "proxqp", "piqp", "osqp")
+QPSOLVERS_BACKENDS = ("clarabel", "proxqp", "piqp", "osqp", "daqp")
 """Back ends reachable through qpsolvers (``backend="osqp"`` alone means the direct OSQP path)."""
 
 _SYMMETRY_RTOL = 1e-10
@@ -67,8 +67,6 @@ class QPStatus(str, Enum):
     UNSOLVED = "unsolved"
     NOT_FOUND = "not_found"
     """A qpsolvers back end returned no solution (infeasible, failed or out of iterations)."""
-    INITIAL_STATE_INFEASIBLE = "initial_state_infeasible"
-    """The fixed initial state already breaks a hard bound (no solver ran)."""
 
     @property
     def solved(self) -> bool:
@@ -253,12 +251,14 @@ class OsqpWorkspace:
         self._solver.warm_start(x=None if x is None else np.asarray(x, float),
                                 y=None if y is None else np.asarray(y, float))
 
-    def solve(self) -> QPResult:
-        """Solve from the current warm start; `x` is None unless solved. `solve_time_s` is OSQP's
-        run time (set-up or update, solve and polish)."""
+    def solve(self, keep_unsolved: bool = False) -> QPResult:
+        """Solve from the current warm start; `x` is None unless solved, or with `keep_unsolved`
+        unless it is finite (the last iterate of a problem whose every point is usable).
+        `solve_time_s` is OSQP's run time (set-up or update, solve and polish)."""
         res = self._solver.solve(raise_error=False)
         status = osqp_status(res.info.status_val)
-        ok = status.solved and bool(np.all(np.isfinite(res.x)))
+        finite = res.x is not None and bool(np.all(np.isfinite(res.x)))
+        ok = finite and (status.solved or keep_unsolved)
         self.y = np.array(res.y) if ok else None
         return QPResult(np.array(res.x) if ok else None, status, int(res.info.iter),
                         float(res.info.run_time), float(res.info.obj_val) if ok else float("nan"), "osqp")
@@ -298,6 +298,8 @@ def split_constraints(A: sp.csc_matrix, l: np.ndarray, u: np.ndarray
 def solve_qp_qpsolvers(P, q, A, l, u, solver: str, *, triangle: Triangle = "full",
                        initvals: np.ndarray | None = None, **solver_settings) -> QPResult:
     """Solve once through ``qpsolvers.solve_problem`` with `solver` (see `QPSOLVERS_BACKENDS`)."""
+    import qpsolvers
+
     if solver not in qpsolvers.available_solvers:
         raise ValueError(f"solver: {solver!r} is not installed for qpsolvers "
                          f"(available: {', '.join(qpsolvers.available_solvers)})")
@@ -325,6 +327,8 @@ def tolerance_settings(solver: str, eps: float) -> dict[str, float]:
         return {"eps_abs": eps, "eps_rel": 0.0}
     if solver == "osqp":
         return {"eps_abs": eps, "eps_rel": eps, "polishing": True}
+    if solver == "daqp":
+        return {"primal_tol": eps}
     raise ValueError(f"solver: no tolerance mapping for {solver!r}")
 
 

@@ -6,7 +6,7 @@ x forward) at times dt_in, 2·dt_in, ..., horizon; the start (0, 0, heading0) is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -23,6 +23,10 @@ class InitialState:
     accel_mps2: float
     """Longitudinal acceleration along `heading_rad`."""
     heading_rad: float = 0.0
+    history_xyh: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """Optional (H, 3) poses (x_m, y_m, heading_rad) at −H·Δt, ..., −Δt before t0 on the
+    smoother's grid Δt, same frame: the past the EPDMS HC metric prepends to a plan, so the
+    smoother's comfort check sees what the scorer sees."""
 
     def __post_init__(self):
         for name in ("speed_mps", "accel_mps2", "heading_rad"):
@@ -31,6 +35,14 @@ class InitialState:
                 raise ValueError(f"InitialState.{name}: must be finite, got {value!r}")
         if self.speed_mps < 0:
             raise ValueError(f"InitialState.speed_mps: must be >= 0, got {self.speed_mps!r}")
+        if self.history_xyh is not None:
+            history = np.array(self.history_xyh, dtype=np.float64)
+            if history.ndim != 2 or history.shape[1] != 3 or len(history) < 1:
+                raise ValueError(f"InitialState.history_xyh: expected shape (H, 3) with H >= 1, got {history.shape}")
+            if not np.all(np.isfinite(history)):
+                raise ValueError("InitialState.history_xyh: contains NaN or infinite values")
+            history.setflags(write=False)
+            object.__setattr__(self, "history_xyh", history)
 
 
 def wrap_angle(angle_rad):

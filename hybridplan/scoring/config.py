@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Literal, Mapping
 
 from pydantic import Field, model_validator
+from solvers.comfort import ComfortBounds
 
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config
 from hybridplan.sim.simulate import SimConfig
@@ -79,16 +80,20 @@ class LKConfig(StrictModel):
     max_steps: int = Field(20, ge=1)
 
 
-class HistoryComfortConfig(StrictModel):
-    """HC bounds; every value must lie strictly inside."""
+_HC = ComfortBounds()
 
-    lon_accel_min_mps2: float = Field(-4.05, lt=0)
-    lon_accel_max_mps2: float = Field(2.40, gt=0)
-    lat_accel_mps2: float = Field(4.89, gt=0)
-    jerk_mps3: float = Field(8.37, gt=0)
-    lon_jerk_mps3: float = Field(4.13, gt=0)
-    yaw_rate_radps: float = Field(0.95, gt=0)
-    yaw_accel_radps2: float = Field(1.93, gt=0)
+
+class HistoryComfortConfig(StrictModel):
+    """HC bounds; every value must lie strictly inside. Defaults: `solvers.ComfortBounds`, the one
+    definition of the EPDMS values."""
+
+    lon_accel_min_mps2: float = Field(_HC.lon_accel_min_mps2, lt=0)
+    lon_accel_max_mps2: float = Field(_HC.lon_accel_max_mps2, gt=0)
+    lat_accel_mps2: float = Field(_HC.lat_accel_mps2, gt=0)
+    jerk_mps3: float = Field(_HC.jerk_mps3, gt=0)
+    lon_jerk_mps3: float = Field(_HC.lon_jerk_mps3, gt=0)
+    yaw_rate_radps: float = Field(_HC.yaw_rate_radps, gt=0)
+    yaw_accel_radps2: float = Field(_HC.yaw_accel_radps2, gt=0)
 
 
 class ExtendedComfortConfig(StrictModel):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from solvers.config import OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig, SolverConfigError
+from solvers.config import DaqpSettings, OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig, SolverConfigError
 
 YAML = Path(__file__).resolve().parents[2] / "configs" / "solver.yaml"
 
@@ -32,6 +32,10 @@ def test_unknown_keys_are_named():
     ({"osqp": {"eps_abs": 0}}, "smoother.osqp.eps_abs"),
     ({"osqp": {"polishing": "yes"}}, "smoother.osqp.polishing"),
     ({"max_passes": 1.5}, "smoother.max_passes"),
+    ({"tighten": 1.0}, "smoother.tighten"),
+    ({"comfort_weight": 0.0}, "smoother.comfort_weight"),
+    ({"max_slip": -0.1}, "smoother.max_slip"),
+    ({"daqp": {"iter_limit": 0}}, "smoother.daqp.iter_limit"),
 ])
 def test_bad_smoother_values_name_the_field(data, field):
     with pytest.raises(SolverConfigError, match=field.replace(".", r"\.")):
@@ -53,3 +57,4 @@ def test_from_dict_builds_nested_settings():
     assert cfg.smoother.osqp == OsqpSettings(max_iter=100)
     assert cfg.refiner.steps == 20
     assert cfg.smoother.osqp.as_kwargs()["verbose"] is False
+    assert SmootherConfig.from_dict({"backend": "daqp", "daqp": {"primal_tol": 1e-8}}).daqp == DaqpSettings(primal_tol=1e-8)
