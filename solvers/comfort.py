@@ -40,6 +40,7 @@ __all__ = [
     "metrics_of_series",
     "raw_body_accel",
     "series_from_raw",
+    "SERIES",
     "within_comfort",
 ]
 
@@ -49,7 +50,9 @@ YAW_RATE_WINDOW, YAW_RATE_ORDER = 5, 2
 YAW_ACCEL_WINDOW, YAW_ACCEL_ORDER = 5, 3
 MIN_SAMPLES = YAW_ACCEL_ORDER + 1
 """Fewest samples for which every filter is defined (window clipped to the length > order)."""
-ABS_METRICS = ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2")
+SERIES = ("lon_accel_mps2", "lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2")
+"""The keys of `comfort_series`, the columns of `series_from_raw`'s array."""
+ABS_METRICS = SERIES[1:]
 """The metrics bounded in absolute value (the longitudinal acceleration has a min and a max)."""
 
 
@@ -156,7 +159,8 @@ def comfort_series(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> di
     """
     xy, heading = _check_inputs(xy_m, heading_rad, dt_s)
     ops = comfort_operators(len(xy), float(dt_s))
-    return series_from_raw(ops, *raw_body_accel(ops, xy, heading), np.unwrap(heading))
+    series = series_from_raw(ops, *raw_body_accel(ops, xy, heading), np.unwrap(heading))
+    return {name: series[:, i].copy() for i, name in enumerate(SERIES)}
 
 
 def raw_body_accel(ops: ComfortOperators, xy_m: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,18 +173,16 @@ def raw_body_accel(ops: ComfortOperators, xy_m: np.ndarray, heading_rad: np.ndar
 
 
 def series_from_raw(ops: ComfortOperators, lon_raw: np.ndarray, lat_raw: np.ndarray,
-                    unwrapped_heading_rad: np.ndarray) -> dict[str, np.ndarray]:
-    """`comfort_series` from the raw body accelerations and the unwrapped heading (no checks)."""
-    smooth = ops.accel_smooth @ np.column_stack([lon_raw, lat_raw, np.hypot(lon_raw, lat_raw)])
-    jerk = ops.jerk @ smooth[:, 0::2]
-    return {
-        "lon_accel_mps2": smooth[:, 0],
-        "lat_accel_mps2": smooth[:, 1],
-        "jerk_mps3": jerk[:, 1],
-        "lon_jerk_mps3": jerk[:, 0],
-        "yaw_rate_radps": ops.yaw_rate @ unwrapped_heading_rad,
-        "yaw_accel_radps2": ops.yaw_accel @ unwrapped_heading_rad,
-    }
+                    unwrapped_heading_rad: np.ndarray) -> np.ndarray:
+    """`comfort_series` from the raw body accelerations and the unwrapped heading (no checks),
+    as one (N, 7) array: the columns of `SERIES`, then the jerk filter of the lateral
+    acceleration (not a metric; the smoother bounds it)."""
+    out = np.empty((len(lon_raw), 7))
+    out[:, :3] = ops.accel_smooth @ np.column_stack([lon_raw, lat_raw, np.hypot(lon_raw, lat_raw)])
+    out[:, [3, 6, 2]] = ops.jerk @ out[:, :3]
+    out[:, 4] = ops.yaw_rate @ unwrapped_heading_rad
+    out[:, 5] = ops.yaw_accel @ unwrapped_heading_rad
+    return out
 
 
 def comfort_metrics(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> dict[str, float]:
@@ -189,18 +191,17 @@ def comfort_metrics(xy_m: np.ndarray, heading_rad: np.ndarray, dt_s: float) -> d
     Keys: ``lon_accel_min_mps2``, ``lon_accel_max_mps2`` and the largest absolute values
     ``lat_accel_mps2``, ``jerk_mps3``, ``lon_jerk_mps3``, ``yaw_rate_radps``, ``yaw_accel_radps2``.
     """
-    return metrics_of_series(comfort_series(xy_m, heading_rad, dt_s))
+    xy, heading = _check_inputs(xy_m, heading_rad, dt_s)
+    ops = comfort_operators(len(xy), float(dt_s))
+    return metrics_of_series(series_from_raw(ops, *raw_body_accel(ops, xy, heading), np.unwrap(heading)))
 
 
-def metrics_of_series(series: Mapping[str, np.ndarray]) -> dict[str, float]:
-    """The extremes `comfort_metrics` reports, of series from `comfort_series`."""
-    metrics = {
-        "lon_accel_min_mps2": float(series["lon_accel_mps2"].min()),
-        "lon_accel_max_mps2": float(series["lon_accel_mps2"].max()),
-    }
-    for name in ABS_METRICS:
-        metrics[name] = float(np.abs(series[name]).max())
-    return metrics
+def metrics_of_series(series: np.ndarray) -> dict[str, float]:
+    """The extremes `comfort_metrics` reports, of a `series_from_raw` array."""
+    lon = series[:, 0]
+    extremes = np.abs(series[:, 1:6]).max(axis=0)
+    return {"lon_accel_min_mps2": float(lon.min()), "lon_accel_max_mps2": float(lon.max()),
+            **dict(zip(SERIES[1:], extremes.tolist()))}
 
 
 def comfort_violations(metrics: Mapping[str, float], bounds: ComfortBounds = ComfortBounds()) -> list[str]:

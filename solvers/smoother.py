@@ -77,8 +77,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from solvers.backends import make_backend
-from solvers.comfort import (ACCEL_WINDOW, JERK_WINDOW, YAW_ACCEL_WINDOW, ComfortBounds, comfort_operators,
-                             comfort_violations, metrics_of_series, raw_body_accel, series_from_raw)
+from solvers.comfort import (ABS_METRICS, ACCEL_WINDOW, JERK_WINDOW, SERIES, YAW_ACCEL_WINDOW, ComfortBounds,
+                             comfort_operators, comfort_violations, metrics_of_series, raw_body_accel,
+                             series_from_raw)
 from solvers.config import SmootherConfig
 from solvers.frenet import BaseFit, Composition, Frame
 from solvers.problem import LAT, LON, ComfortQP, GroupSpec
@@ -107,7 +108,9 @@ _RADIUS = {name: ACCEL_WINDOW // 2 for name in ("lon_accel_min_mps2", "lon_accel
 _RADIUS.update({"lon_jerk_mps3": (JERK_WINDOW + ACCEL_WINDOW) // 2, "jerk_mps3": (JERK_WINDOW + ACCEL_WINDOW) // 2,
                 "yaw_rate_radps": YAW_ACCEL_WINDOW // 2 + 1, "yaw_accel_radps2": YAW_ACCEL_WINDOW // 2 + 1})
 """Samples on each side of a failing one whose rows are tightened (the filters' half-windows)."""
-_METRIC_SERIES = {"lon_accel_min_mps2": "lon_accel_mps2", "lon_accel_max_mps2": "lon_accel_mps2"}
+_COLUMN = {"lon_accel_min_mps2": 0, "lon_accel_max_mps2": 0, **{name: SERIES.index(name) for name in ABS_METRICS}}
+"""The `series_from_raw` column of each metric."""
+_LAT_JERK = 6
 
 
 @dataclass(frozen=True)
@@ -157,12 +160,8 @@ class _Pass:
     free: np.ndarray | None
     """The condensed QP's variables (free accelerations), None: the base."""
     comp: Composition
-    raw: np.ndarray
-    """(K, 2) the metric's raw (lon, lat) acceleration at the output samples."""
-    series: dict[str, np.ndarray]
-    lat_jerk: np.ndarray
-    """(K,) the metric's jerk filter applied to the raw lateral acceleration (the jerk box's
-    lateral side), at the output samples."""
+    series: np.ndarray
+    """(H + K, 7) `series_from_raw` of the history-prepended trajectory."""
     metrics: dict[str, float]
     bad: list[str]
     excess: float
@@ -328,11 +327,8 @@ class KinematicSmoother:
         metrics = metrics_of_series(series)
         bad = comfort_violations(metrics, self.bounds)
         excess = sum(max(0.0, metrics[name] / getattr(self.bounds, name) - 1.0) for name in bad)
-        h = mode.n_history
-        raw = np.column_stack([lon_raw[h:], lat_raw[h:]])
-        lat_jerk = (mode.ops.jerk_of_raw @ lat_raw)[h:]
         free = None if accel is None else mode.qp.free_of(accel)
-        return _Pass(signals, free, comp, raw, series, lat_jerk, metrics, bad, excess)
+        return _Pass(signals, free, comp, series, metrics, bad, excess)
 
     def _vectors(self, mode: _Mode, frame: Frame, lin: _Pass, lo: np.ndarray, hi: np.ndarray):
         """(signal q, l, u, acceleration offsets) of a pass linearised at `lin`: each row bounds
@@ -344,10 +340,11 @@ class KinematicSmoother:
         else:
             pos = lin.signals[:, 0]
             offset, rows = comp.accel_frame - lin.signals[:, 2].T, qp.row_values(lin.free)
+        future = series[h:]
         value = np.concatenate([
-            pos[LON, 1:] - frame.ref_dev[1:, 0], comp.v_lon[1:], series["lon_accel_mps2"][h:],
-            series["lon_jerk_mps3"][h:], pos[LAT, 1:] - frame.ref_dev[1:, 1], series["lat_accel_mps2"][h:],
-            lin.lat_jerk, comp.v_lat[1:], series["yaw_rate_radps"][h:], series["yaw_accel_radps2"][h:]])
+            pos[LON, 1:] - frame.ref_dev[1:, 0], comp.v_lon[1:], future[:, 0], future[:, 3],
+            pos[LAT, 1:] - frame.ref_dev[1:, 1], future[:, 1], future[:, _LAT_JERK], comp.v_lat[1:], future[:, 4],
+            future[:, 5]])
         slip = self.config.max_slip * (np.maximum(comp.v_lon[1:], 0.0) + _SLIP_SPEED_MPS)
         lo, hi = lo.copy(), hi.copy()
         lo[mode.sideslip], hi[mode.sideslip] = -slip * lo[mode.sideslip], slip * hi[mode.sideslip]
@@ -358,14 +355,16 @@ class KinematicSmoother:
         return qp.signal_q(frame.ref_dev, offset), lower, upper, offset
 
     def _tighten(self, mode: _Mode, scales: np.ndarray, current: _Pass) -> bool:
-        """Scale down the rows of each failing metric near its failing samples; False when no row
-        lies near any of them (the failure is in the history alone)."""
+        """Scale down the rows of each failing metric near its failing samples at or after t0;
+        False when there are none (the failure is in the recorded past alone)."""
         changed = False
         for name in current.bad:
-            values = current.series[_METRIC_SERIES.get(name, name)]
+            values = current.series[:, _COLUMN[name]]
             bound = getattr(self.bounds, name)
-            ratio = values / bound if name in _METRIC_SERIES else np.abs(values) / bound
-            failing = np.flatnonzero(ratio >= 1.0)
+            ratio = np.abs(values) / bound if name in ABS_METRICS else values / bound
+            failing = np.flatnonzero(ratio[mode.n_history:] >= 1.0) + mode.n_history
+            if not len(failing):
+                continue
             samples, factors = failing - mode.n_history, self.config.tighten / ratio[failing]
             for group in _TIGHTEN[name]:
                 g = mode.qp.groups[group]

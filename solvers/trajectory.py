@@ -93,7 +93,8 @@ def dense_reference(poses: np.ndarray, step: int, ego: InitialState, dt_s: float
     the unwrapped heading (N+1,) from a not-a-knot cubic spline through heading0 and the poses'.
     With step 1 the poses are the grid already and are used as they are."""
     knots_xy = np.vstack([np.zeros((1, 2)), poses[:, :2]])
-    knots_heading = np.unwrap(np.concatenate([[ego.heading_rad], poses[:, 2]]))
+    turns = wrap_angle(np.diff(poses[:, 2], prepend=ego.heading_rad))
+    knots_heading = ego.heading_rad + np.concatenate([[0.0], np.cumsum(turns)])
     if step == 1:
         return knots_xy, knots_heading
     pos_op, head_op = _spline_operators(len(knots_xy), step, step * len(poses), dt_s)
