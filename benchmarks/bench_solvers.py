@@ -5,8 +5,10 @@ N(0, 0.3 m) noise on x and y (seeds fixed), go through, one thread, over ALL cal
 requests whose recorded a₀ lies outside the comfort bound included):
 
 - the smoother on OSQP and on DAQP (each one persistent `KinematicSmoother`, warm across the
-  sequence) and the CasADi `BicycleRefiner` (built once, warm), interleaved input by input, so
-  the ratios come from the same moments of a shared machine;
+  sequence) and the CasADi `BicycleRefiner` (built once, warm), interleaved in blocks of 25
+  inputs, so the ratios come from the same minutes of a shared machine; then the first 100
+  inputs again alternating solver by solver on every input, so each call finds its caches
+  filled by the others, as in `plan()` (``*_alternating``);
 - each qpsolvers back end (a fresh solver per call, so cold only), one after the other;
 - OSQP again with the scorer's ego history prepended to the comfort check (what the planner does).
 
@@ -108,6 +110,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--n", type=int, default=500)
     parser.add_argument("--files", type=int, default=12)
+    parser.add_argument("--block", type=int, default=25, help="inputs per solver turn in the interleaved run")
+    parser.add_argument("--alternate", type=int, default=100, help="inputs of the run alternating on every input")
     args = parser.parse_args()
 
     t_load = time.perf_counter()
@@ -122,17 +126,26 @@ def main() -> None:
         ref_xy, ref_heading = dense_reference(noisy, 5, ego, dt)
         before.append(not within_comfort(comfort_metrics(ref_xy, ref_heading, dt), bounds))
 
-    # interleaved: OSQP, DAQP and CasADi on each input in turn
+    # interleaved in blocks of `--block` inputs: OSQP, DAQP, CasADi, next block
     direct = {name: KinematicSmoother(SmootherConfig(backend=name)) for name in ("osqp", "daqp")}
     refiner = BicycleRefiner()
     results = {name: [] for name in direct}
     casadi_wall, casadi_ok = [], []
-    for _, _, noisy, ego, _ in samples:
+    for first in range(0, len(samples), args.block):
+        block = samples[first:first + args.block]
         for name, smoother in direct.items():
-            results[name].append(smoother.smooth(noisy, ego))
-        start = time.perf_counter()
-        casadi_ok.append(refiner.refine(noisy, ego).success)
-        casadi_wall.append(time.perf_counter() - start)
+            results[name].extend(smoother.smooth(noisy, ego) for _, _, noisy, ego, _ in block)
+        for _, _, noisy, ego, _ in block:
+            start = time.perf_counter()
+            casadi_ok.append(refiner.refine(noisy, ego).success)
+            casadi_wall.append(time.perf_counter() - start)
+    # the same, alternating on every input: each solver finds the caches filled by the others (as
+    # in plan(), where the model and the scorer run between two smoother calls)
+    alternating = {name: [] for name in direct}
+    for _, _, noisy, ego, _ in samples[:args.alternate]:
+        for name, smoother in direct.items():
+            alternating[name].append(smoother.smooth(noisy, ego).wall_time_s)
+        refiner.refine(noisy, ego)
     with_history = KinematicSmoother(SmootherConfig(backend="osqp"))
     history_results = [with_history.smooth(noisy, InitialState(ego.speed_mps, ego.accel_mps2, 0.0, history))
                        for _, _, noisy, ego, history in samples]
@@ -174,6 +187,8 @@ def main() -> None:
           f"{np.mean(before):.3f}, after (feasible, osqp) {stats['osqp']['violations_after_feasible']:.4f}; with the "
           f"history, failing at t >= 0: {np.mean(hist_fail[feasible]):.4f} of feasible requests "
           f"(failing anywhere: {np.mean([not r.comfort_ok for r in history_results]):.3f})")
+    print(f"alternating on every input (first {args.alternate}): osqp {ms(alternating['osqp'])[0]:.3f} ms, "
+          f"daqp {ms(alternating['daqp'])[0]:.3f} ms median per call")
     print(f"objective gap to OSQP (median relative): {objective_gap}")
     summary = {
         "n": len(samples),
@@ -182,6 +197,8 @@ def main() -> None:
         "osqp_solve_ms_median": stats["osqp"]["solve_ms_median"],
         "daqp_call_ms_median": stats["daqp"]["call_ms_median"],
         "daqp_call_ms_p95": stats["daqp"]["call_ms_p95"],
+        "osqp_call_ms_median_alternating": ms(alternating["osqp"])[0],
+        "daqp_call_ms_median_alternating": ms(alternating["daqp"])[0],
         "fastest_backend": fastest,
         "fastest_call_ms_median": stats[fastest]["call_ms_median"],
         "casadi_ms_median": casadi[0],

@@ -208,13 +208,13 @@ class _Mode:
                             ("yaw_accel", m.yaw_accel_radps2)):
             lo[g[name].rows], hi[g[name].rows] = -bound, bound
         lo[g["progress"].rows], hi[g["progress"].rows] = 0.0, np.inf
-        lo[g["sideslip"].rows], hi[g["sideslip"].rows] = 1.0, 1.0  # × the per-pass slip bound
+        lo[g["sideslip"].rows], hi[g["sideslip"].rows] = -1.0, 1.0  # × the per-pass slip speed
         self.lower, self.upper = lo, hi
         """Row bounds on the exact quantities; the lon. acceleration's are set per call."""
         self.lon_accel = g["lon_accel"].rows
         self.sideslip = g["sideslip"].rows
         self.yaw = slice(g["yaw_rate"].rows.start, g["yaw_accel"].rows.stop)
-        self.tightenable = [name for name in g if g[name].weight == comfort]
+        """Both yaw groups (adjacent, K rows each): their bounds scale with the heading gain."""
 
 
 class KinematicSmoother:
@@ -347,7 +347,8 @@ class KinematicSmoother:
             future[:, 5]])
         slip = self.config.max_slip * (np.maximum(comp.v_lon[1:], 0.0) + _SLIP_SPEED_MPS)
         lo, hi = lo.copy(), hi.copy()
-        lo[mode.sideslip], hi[mode.sideslip] = -slip * lo[mode.sideslip], slip * hi[mode.sideslip]
+        lo[mode.sideslip] *= slip
+        hi[mode.sideslip] *= slip
         scale = qp.inv_nominal.copy()
         scale[mode.yaw] *= np.tile(comp.heading_gain, 2)
         with np.errstate(invalid="ignore"):
