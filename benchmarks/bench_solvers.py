@@ -187,6 +187,10 @@ def main() -> None:
           f"{np.mean(before):.3f}, after (feasible, osqp) {stats['osqp']['violations_after_feasible']:.4f}; with the "
           f"history, failing at t >= 0: {np.mean(hist_fail[feasible]):.4f} of feasible requests "
           f"(failing anywhere: {np.mean([not r.comfort_ok for r in history_results]):.3f})")
+    deviation = [np.max(np.hypot(*(r.xyh[:, :2] - s[1][:, :2]).T)) for r, s in zip(osqp, samples)]
+    noise_dev = [np.max(np.hypot(*(s[2][:, :2] - s[1][:, :2]).T)) for s in samples]
+    print(f"max distance to the clean human future: noisy input median {np.median(noise_dev):.3f} m, smoothed "
+          f"(osqp) median {np.median(deviation):.3f} m")
     print(f"alternating on every input (first {args.alternate}): osqp {ms(alternating['osqp'])[0]:.3f} ms, "
           f"daqp {ms(alternating['daqp'])[0]:.3f} ms median per call")
     print(f"objective gap to OSQP (median relative): {objective_gap}")
@@ -206,6 +210,7 @@ def main() -> None:
         "speedup_vs_casadi": casadi[0] / stats["osqp"]["call_ms_median"],
         "speedup_fastest_vs_casadi": casadi[0] / stats[fastest]["call_ms_median"],
         "violations_before": float(np.mean(before)),
+        "distance_to_clean_m_median": float(np.median(deviation)),
         "violations_after_feasible": stats["osqp"]["violations_after_feasible"],
         "violations_after_feasible_history_t0": float(np.mean(hist_fail[feasible])),
         "raw_returned": int(sum(s["raw_returned"] for s in stats.values())),
