@@ -28,7 +28,6 @@ from functools import lru_cache
 from typing import Mapping
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 __all__ = [
     "ComfortBounds",
@@ -107,6 +106,8 @@ class ComfortOperators:
 
 
 def _savgol_matrix(n: int, window: int, order: int, deriv: int, dt_s: float) -> np.ndarray:
+    from scipy.signal import savgol_filter  # here: scipy.signal takes a second to import
+
     matrix = savgol_filter(np.eye(n), min(window, n), order, deriv=deriv, delta=dt_s, axis=0)
     matrix.setflags(write=False)
     return matrix

@@ -56,17 +56,16 @@ rotated there and the output back).
    initial state hold to rounding whatever the solver's tolerance) and the frame.
 5. *Check* with `solvers.comfort`, the HC metric's own Savitzky-Golay filters, on the 41 states
    with the ego history prepended when `InitialState.history_xyh` is given, as the scorer does.
-   A failed check starts another pass (up to ``max_passes``): relinearised at this solution,
-   and with the rows of the failing metric tightened near the failing samples (bound ×
-   tighten × bound / value). The pass closest to the bounds is returned, `comfort_ok` saying
+   A failed check at or after t0 starts another pass (up to ``max_passes``; a failure in the
+   recorded past alone does not): relinearised at this solution, and with the rows of the
+   failing metric tightened near the failing samples (bound × tighten × bound / value). The pass closest to the bounds is returned, `comfort_ok` saying
    whether it is inside them.
 
 A call changes only q, l and u; the matrices are built once (OSQP refactorises only where its
 adaptive rho changes, DAQP keeps its factorisation), and the previous solution is always a
-valid warm start. The QP
-cannot be infeasible (every row that could conflict with the initial state is soft), so a
-request outside the comfort bounds gets a best-effort smooth result with ``comfort_ok=False``,
-never the raw input.
+valid warm start. The QP cannot be infeasible (every row that could conflict with the initial
+state is soft), so a request outside the comfort bounds gets a best-effort smooth result with
+``comfort_ok=False``, never the raw input.
 """
 
 from __future__ import annotations

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 __all__ = ["InitialState", "check_poses", "dense_reference", "wrap_angle"]
 
@@ -72,6 +71,8 @@ def check_poses(xyh, dt_s: float | None, horizon_s: float, grid_dt_s: float) -> 
 def _spline_operators(n_knots: int, knot_step: int, steps: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear maps from knot data to the dense grid, built once: positions from (knot values,
     initial slope) as a (steps+1, n_knots+1) matrix, headings from knot values (steps+1, n_knots)."""
+    from scipy.interpolate import CubicSpline  # here: scipy.interpolate takes half a second to import
+
     t_knots = np.arange(n_knots) * knot_step * dt_s
     t_dense = np.arange(steps + 1) * dt_s
     pos = np.empty((steps + 1, n_knots + 1))
