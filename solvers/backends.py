@@ -7,8 +7,8 @@
 * `QpsolversBackend`: the QP with slacks through qpsolvers (Clarabel, ProxQP, PIQP, OSQP,
   DAQP), a fresh solver per call.
 
-`solve(signal_q, lower, upper)` takes the per-call vectors over the signals and the stacked
-rows and returns the accelerations of both blocks (K, 2), or None where the solver gave no
+`solve(f, lower, upper)` takes the per-call vectors (the condensed QP's linear cost and the
+bounds of the stacked rows) and returns the accelerations of both blocks (K, 2), or None where the solver gave no
 finite point.
 """
 
@@ -61,8 +61,8 @@ class OsqpBackend:
         """Forget the warm start (the next call sets OSQP up again)."""
         self._workspace = None
 
-    def solve(self, signal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
-        self._q[:self._qp.n_condensed] = self._qp.condensed_q(signal_q)
+    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
+        self._q[:self._qp.n_condensed] = f
         if self._workspace is None:
             self._workspace = OsqpWorkspace(self._P, self._q, self._qp.slack_A, lower, upper, self._settings)
         else:
@@ -103,8 +103,7 @@ class DaqpBackend:
         model.settings = {"primal_tol": self._settings.primal_tol, "iter_limit": self._settings.iter_limit}
         return model
 
-    def solve(self, signal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
-        f = self._qp.condensed_q(signal_q)
+    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
         if self._model is None:
             self._model = self._setup(f, lower, upper)
         else:
@@ -136,9 +135,9 @@ class QpsolversBackend:
     def reset(self) -> None:
         """Nothing to forget: every call builds a fresh solver."""
 
-    def solve(self, signal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
+    def solve(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> BackendSolution:
         qp = self._qp
-        self._q[:qp.n_condensed] = qp.condensed_q(signal_q)
+        self._q[:qp.n_condensed] = f
         start = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # qpsolvers warns on every unsolved problem

@@ -122,6 +122,7 @@ class ComfortQP:
         block_hessian[2 * k:, 2 * k:] = self.accel_cost
         self.signal_hessian = block_hessian
         self._condensed(groups)
+        self._linear_cost_map()
         self._with_slacks()
 
     # ----- assemblies --------------------------------------------------------------------
@@ -140,6 +141,17 @@ class ComfortQP:
             H[cols, cols] = T.T @ self.signal_hessian @ T
         self.condensed_H = H
 
+    def _linear_cost_map(self) -> None:
+        """The (n, 4K) map from [ref LON, ref LAT, offset LON, offset LAT] to f: per block,
+        ``Tᵀ q`` with q's position part −2 w_ref ref and its acceleration part accel_cost @ c."""
+        k = self.k
+        f_map = np.zeros((self.n_condensed, 4 * k))
+        for block in (LON, LAT):
+            T, cols = self.signal_maps[block], self.condensed_cols[block]
+            f_map[cols, block * k:(block + 1) * k] = -2.0 * self.w_ref * T[:k].T
+            f_map[cols, (2 + block) * k:(3 + block) * k] = T[2 * k:].T @ self.accel_cost
+        self._f_map = f_map
+
     def _with_slacks(self) -> None:
         """The same QP for solvers without soft constraints: one slack w per soft row,
         ``l ≤ A x − w ≤ u`` and cost ρ/2 w² (P upper triangle and A as csc)."""
@@ -150,19 +162,10 @@ class ComfortQP:
         self.slack_A = sp.hstack([sp.csr_matrix(self.condensed_A), slack], format="csc")
 
     # ----- per call ----------------------------------------------------------------------
-    def signal_q(self, ref_m: np.ndarray, accel_offset: np.ndarray) -> np.ndarray:
-        """q over both blocks' signals (6K): the cost ``w_ref Σ (p − ref)² + w_acc Σ (a + c)²
-        + w_jerk Σ (Δa/Δt + Δc/Δt)²`` with ref (K, 2) and offsets c (K, 2) per block column."""
-        k = self.k
-        q = np.zeros((2, 3, k))
-        q[:, 0] = -2.0 * self.w_ref * ref_m.T
-        q[:, 2] = (self.accel_cost @ accel_offset).T
-        return q.reshape(-1)
-
-    def condensed_q(self, signal_q: np.ndarray) -> np.ndarray:
-        """f of the condensed QP from the signal q."""
-        n = 3 * self.k
-        return np.concatenate([self.signal_maps[LON].T @ signal_q[:n], self.signal_maps[LAT].T @ signal_q[n:]])
+    def linear_cost(self, ref_m: np.ndarray, accel_offset: np.ndarray) -> np.ndarray:
+        """f (the condensed QP's q) of the cost ``w_ref Σ (p − ref)² + w_acc Σ (a + c)²
+        + w_jerk Σ (Δa/Δt + Δc/Δt)²``, ref and offsets c (K, 2) with columns LON, LAT."""
+        return self._f_map @ np.concatenate([ref_m.T.reshape(-1), accel_offset.T.reshape(-1)])
 
     def signals(self, accel: np.ndarray) -> np.ndarray:
         """(2, 3, K) [block][pos, vel, acc][k] of the accelerations (K, 2) (columns LON, LAT)."""

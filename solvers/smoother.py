@@ -330,7 +330,7 @@ class KinematicSmoother:
         return _Pass(signals, free, comp, series, metrics, bad, excess)
 
     def _vectors(self, mode: _Mode, frame: Frame, lin: _Pass, lo: np.ndarray, hi: np.ndarray):
-        """(signal q, l, u, acceleration offsets) of a pass linearised at `lin`: each row bounds
+        """(f, l, u, acceleration offsets) of a pass linearised at `lin`: each row bounds
         its quantity's value at `lin` plus the row's change from `lin`."""
         qp, h = mode.qp, mode.n_history
         comp, series = lin.comp, lin.series
@@ -352,7 +352,7 @@ class KinematicSmoother:
         scale[mode.yaw] *= np.tile(comp.heading_gain, 2)
         with np.errstate(invalid="ignore"):
             lower, upper = scale * (lo - value) + rows, scale * (hi - value) + rows
-        return qp.signal_q(frame.ref_dev, offset), lower, upper, offset
+        return qp.linear_cost(frame.ref_dev, offset), lower, upper, offset
 
     def _tighten(self, mode: _Mode, scales: np.ndarray, current: _Pass) -> bool:
         """Scale down the rows of each failing metric near its failing samples at or after t0;

@@ -49,3 +49,21 @@ def test_the_base_starts_in_the_initial_state_and_its_frame_follows_a_circle():
     # the base turns with the reference: its frame heading follows its direction of travel
     np.testing.assert_allclose(frame.heading[1:], np.arctan2(frame.vel[1:, 1], frame.vel[1:, 0]), atol=2e-3)
     assert np.max(np.abs(frame.ref_dev)) < 0.2
+
+
+def test_the_condensed_qp_is_the_stated_cost():
+    """½xᵀHx + fᵀx equals the objective (sum of squares on the signals) up to its constant."""
+    from solvers import KinematicSmoother
+
+    qp = KinematicSmoother().qp
+    rng = np.random.default_rng(0)
+    ref, offset = rng.normal(size=(K, 2)), rng.normal(size=(K, 2))
+    f = qp.linear_cost(ref, offset)
+
+    def cost(x):
+        accel = np.zeros((K, 2))
+        accel[qp.free[0], 0], accel[qp.free[1], 1] = x[qp.condensed_cols[0]], x[qp.condensed_cols[1]]
+        return qp.objective(qp.signals(accel), ref, offset, np.zeros(qp.m))
+
+    x = rng.normal(size=qp.n_condensed)
+    assert cost(x) - cost(0 * x) == pytest.approx(0.5 * x @ qp.condensed_H @ x + f @ x, rel=1e-10)

@@ -67,10 +67,10 @@ def test_an_inactive_qp_is_solved_at_its_closed_form_optimum(backend):
     mode = KinematicSmoother(SmootherConfig(backend=backend, osqp=tight))._mode(0)
     qp = mode.qp
     rng = np.random.default_rng(3)
-    signal_q = rng.normal(size=6 * qp.k)
+    f = qp.linear_cost(rng.normal(size=(qp.k, 2)), rng.normal(size=(qp.k, 2)))
     mode.backend.reset()
-    sol = mode.backend.solve(signal_q, np.full(qp.m, -np.inf), np.full(qp.m, np.inf))
-    expected = -np.linalg.solve(qp.condensed_H, qp.condensed_q(signal_q))
+    sol = mode.backend.solve(f, np.full(qp.m, -np.inf), np.full(qp.m, np.inf))
+    expected = -np.linalg.solve(qp.condensed_H, f)
     np.testing.assert_allclose(qp.free_of(sol.accel), expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
 
 
