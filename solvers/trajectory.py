@@ -6,11 +6,10 @@ x forward) at times dt_in, 2·dt_in, ..., horizon; the start (0, 0, heading0) is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 __all__ = ["InitialState", "check_poses", "dense_reference", "wrap_angle"]
 
@@ -23,6 +22,10 @@ class InitialState:
     accel_mps2: float
     """Longitudinal acceleration along `heading_rad`."""
     heading_rad: float = 0.0
+    history_xyh: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """Optional (H, 3) poses (x_m, y_m, heading_rad) at −H·Δt, ..., −Δt before t0 on the
+    smoother's grid Δt, same frame: the past the EPDMS HC metric prepends to a plan, so the
+    smoother's comfort check sees what the scorer sees."""
 
     def __post_init__(self):
         for name in ("speed_mps", "accel_mps2", "heading_rad"):
@@ -31,6 +34,14 @@ class InitialState:
                 raise ValueError(f"InitialState.{name}: must be finite, got {value!r}")
         if self.speed_mps < 0:
             raise ValueError(f"InitialState.speed_mps: must be >= 0, got {self.speed_mps!r}")
+        if self.history_xyh is not None:
+            history = np.array(self.history_xyh, dtype=np.float64)
+            if history.ndim != 2 or history.shape[1] != 3 or len(history) < 1:
+                raise ValueError(f"InitialState.history_xyh: expected shape (H, 3) with H >= 1, got {history.shape}")
+            if not np.all(np.isfinite(history)):
+                raise ValueError("InitialState.history_xyh: contains NaN or infinite values")
+            history.setflags(write=False)
+            object.__setattr__(self, "history_xyh", history)
 
 
 def wrap_angle(angle_rad):
@@ -60,6 +71,8 @@ def check_poses(xyh, dt_s: float | None, horizon_s: float, grid_dt_s: float) -> 
 def _spline_operators(n_knots: int, knot_step: int, steps: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear maps from knot data to the dense grid, built once: positions from (knot values,
     initial slope) as a (steps+1, n_knots+1) matrix, headings from knot values (steps+1, n_knots)."""
+    from scipy.interpolate import CubicSpline  # here: scipy.interpolate takes half a second to import
+
     t_knots = np.arange(n_knots) * knot_step * dt_s
     t_dense = np.arange(steps + 1) * dt_s
     pos = np.empty((steps + 1, n_knots + 1))
@@ -81,7 +94,8 @@ def dense_reference(poses: np.ndarray, step: int, ego: InitialState, dt_s: float
     the unwrapped heading (N+1,) from a not-a-knot cubic spline through heading0 and the poses'.
     With step 1 the poses are the grid already and are used as they are."""
     knots_xy = np.vstack([np.zeros((1, 2)), poses[:, :2]])
-    knots_heading = np.unwrap(np.concatenate([[ego.heading_rad], poses[:, 2]]))
+    turns = wrap_angle(np.diff(poses[:, 2], prepend=ego.heading_rad))
+    knots_heading = ego.heading_rad + np.concatenate([[0.0], np.cumsum(turns)])
     if step == 1:
         return knots_xy, knots_heading
     pos_op, head_op = _spline_operators(len(knots_xy), step, step * len(poses), dt_s)
