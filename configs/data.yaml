@@ -12,4 +12,11 @@ command:                      # LEFT/RIGHT when the route turns by more than tur
   lookahead_m: 40.0           #   within lookahead_m ahead of the ego
   turn_heading_rad: 0.5
   min_route_ahead_m: 10.0     # less route ahead than this: UNKNOWN
-splits: {train: 0.7, val: 0.15, test: 0.15}   # by map, balanced by samples within each family
+splits: {train: 0.7, val: 0.15, test: 0.15}   # by map (SinD: by recording), balanced within each prefix
+families:                     # family → map-name prefixes (tables per family; unlisted prefixes: other)
+  ngsim_highway: [USA_US101]
+  ngsim_urban: [USA_Lanker, USA_Peach]
+  sumo: [CHN_Sha, DEU_Muc]
+  sind: [CHN_SIND]
+min_ego_travel_m: {sind: 1.0} # per family: drop samples whose ego gets < this far in its 5.5 s window (parked)
+join_windows: true            # join consecutive windows <recording>_<start>_T-<end> into one record

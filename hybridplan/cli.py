@@ -28,22 +28,19 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 
 def _cmd_data_build(args) -> int:
-    import time
-
     from hybridplan.config import load_config
-    from hybridplan.data.cache import build_cache
+    from hybridplan.data import DataError
+    from hybridplan.data.cache import build_cache, format_summary
     from hybridplan.data.config import DataConfig
 
     cfg = load_config(DataConfig, args.config, args.overrides)
-    t0 = time.perf_counter()
+    for source in args.source:
+        if "=" in source and not Path(source).exists():
+            raise DataError(f"--source {source!r}: no such file or folder (give key=value overrides before "
+                            "--source, or after --)")
     summary = build_cache(args.source, args.out, cfg, workers=args.workers, progress=not args.quiet)
-    rep = summary["report"]
-    print(f"built {args.out} in {time.perf_counter() - t0:.1f} s: {summary['samples']} samples "
-          f"({', '.join(f'{k} {v}' for k, v in summary['samples_per_split'].items())})")
-    print(f"files read {rep['files_read']}; files skipped {rep['files_skipped'] or 'none'}; "
-          f"obstacles skipped {rep['obstacles_skipped'] or 'none'}; samples skipped {rep['samples_skipped'] or 'none'}")
-    for name, err in rep["errors"].items():
-        print(f"  unreadable: {err}")
+    print(f"built {args.out}")
+    print(format_summary(summary))
     return 0
 
 
@@ -119,8 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
-    b = data.add_parser("build", help="convert a folder of CommonRoad files into a dataset cache")
-    b.add_argument("--source", required=True, help="CommonRoad XML file or folder")
+    b = data.add_parser("build", help="convert folders of CommonRoad files (2018b, 2020a) into a dataset cache")
+    b.add_argument("--source", required=True, nargs="+", help="CommonRoad XML files or folders, one or more")
     b.add_argument("--out", required=True, help="cache folder to write")
     b.add_argument("--workers", type=int, default=2)
     b.add_argument("--config", default=None, help="data config YAML (default: built-in defaults = configs/data.yaml)")

@@ -35,7 +35,8 @@ def box_corners(x, y, heading, length, width) -> np.ndarray:
 
 
 def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float, float, float, float] | None = None):
-    """Map, agents at t0, the ego box and history, and (if present) the recorded futures."""
+    """Map with stop lines coloured by their light's state at t0, agents at t0 by class, the ego box and
+    history, and (if present) the recorded futures and the objects the planner does not see at t0."""
     for lane in scene.map.lanes:
         inter = lane.id in scene.map.intersection_lane_ids
         ax.add_patch(MplPolygon(lane.polygon_xy_m, closed=True, facecolor="#f2e6d9" if inter else "#e9e9e9",
@@ -43,8 +44,13 @@ def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float
         ax.plot(*lane.left_xy_m.T, color="#9a9a9a", lw=0.6, zorder=1)
         ax.plot(*lane.right_xy_m.T, color="#9a9a9a", lw=0.6, zorder=1)
         ax.plot(*lane.center_xy_m.T, color="#c8c8c8", lw=0.5, ls="--", zorder=1)
+    drawn = set()
     for light in scene.map.traffic_lights:
-        ax.plot(*light.stop_line_xy_m.T, color=_LIGHT_COLORS[light.state], lw=3, zorder=2)
+        label = None if light.state in drawn else f"light {light.state.name.lower()} at t0"
+        drawn.add(light.state)
+        ax.plot(*light.stop_line_xy_m.T, color=_LIGHT_COLORS[light.state], lw=3, zorder=2, label=label)
+    for k, stop in enumerate(scene.map.stop_lines_xy_m):
+        ax.plot(*stop.T, color="black", lw=2, zorder=2, label=None if k else "stop line")
     agents = scene.agents
     if len(agents):
         corners = box_corners(agents.xy_m[:, 0], agents.xy_m[:, 1], agents.heading_rad, agents.length_m,
@@ -65,6 +71,14 @@ def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float
         for k in range(len(af.valid)):
             pts = af.xy_m[k][af.valid[k]]
             ax.plot(*pts.T, color="tab:blue", lw=0.5, alpha=0.5, zorder=2)
+        others = scene.truth.other_agents
+        if len(others):
+            corners = box_corners(others.xy_m[:, 0], others.xy_m[:, 1], others.heading_rad, others.length_m,
+                                  others.width_m)
+            for k in range(len(others)):
+                color = _AGENT_COLORS[AgentType(int(others.type[k]))]
+                ax.add_patch(MplPolygon(corners[k], closed=True, fill=False, edgecolor=color, ls="--", lw=0.6,
+                                        zorder=3, label=None if k else "unobserved at t0 (truth)"))
     if view_m is None:
         view_m = (-20.0, 60.0, -32.0, 32.0)
     ax.set_xlim(view_m[0], view_m[1])

@@ -1,4 +1,4 @@
-"""Schema of `configs/data.yaml`: sampling windows, crop radii, the command rule, splits."""
+"""Schema of `configs/data.yaml`: sampling windows, crop radii, the command rule, families, splits."""
 
 from __future__ import annotations
 
@@ -32,6 +32,11 @@ class SplitFractions(StrictModel):
         return self
 
 
+FAMILIES = {"ngsim_highway": ["USA_US101"], "ngsim_urban": ["USA_Lanker", "USA_Peach"],
+            "sumo": ["CHN_Sha", "DEU_Muc"], "sind": ["CHN_SIND"]}
+OTHER_FAMILY = "other"
+
+
 class DataConfig(StrictModel):
     stride_s: float = Field(1.0, gt=0)
     ego_types: list[str] = Field(default_factory=lambda: ["car", "truck", "bus"])
@@ -44,3 +49,33 @@ class DataConfig(StrictModel):
     speed_limit_by_map_prefix_mps: dict[str, float] = Field(default_factory=lambda: {"USA_US101": 29.1})
     command: CommandRule = Field(default_factory=CommandRule)
     splits: SplitFractions = Field(default_factory=SplitFractions)
+    families: dict[str, list[str]] = Field(default_factory=lambda: {k: list(v) for k, v in FAMILIES.items()})
+    """Family name → map-name prefixes (the part before the first '-'); unlisted prefixes are `other`."""
+    min_ego_travel_m: dict[str, float] = Field(default_factory=lambda: {"sind": 1.0})
+    """Per family: drop samples whose ego gets less than this far over t0-1.5 s .. t0+4 s (parked)."""
+    join_windows: bool = True
+    """Join consecutive windows `<recording>_<start>_T-<end>` of one recording into one record."""
+
+    @model_validator(mode="after")
+    def _known_families(self):
+        known = set(self.families) | {OTHER_FAMILY}
+        unknown = sorted(set(self.min_ego_travel_m) - known)
+        if unknown:
+            raise ValueError(f"min_ego_travel_m: unknown families {unknown}; families are {sorted(known)}")
+        if any(v < 0 for v in self.min_ego_travel_m.values()):
+            raise ValueError("min_ego_travel_m: distances must be >= 0")
+        seen: dict[str, str] = {}
+        for family, prefixes in self.families.items():
+            for prefix in prefixes:
+                if prefix in seen:
+                    raise ValueError(f"families: prefix {prefix!r} is in both {seen[prefix]!r} and {family!r}")
+                seen[prefix] = family
+        return self
+
+    def family_of(self, map_name: str) -> str:
+        """`USA_Lanker-2` → `ngsim_urban`; a prefix no family lists → `other`."""
+        prefix = map_name.split("-")[0]
+        for family, prefixes in self.families.items():
+            if prefix in prefixes:
+                return family
+        return OTHER_FAMILY

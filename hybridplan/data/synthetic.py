@@ -13,6 +13,7 @@ with constant acceleration (speed floored at 0). Lanes are 3.5 m wide unless tol
 | `junction_crossing` | a crossing road at x = 40 m with a car approaching from the right |
 | `oncoming_lane` | two lanes, the left one opposite direction, with an oncoming car |
 | `red_light` | a red light on the junction lane behind a stop line at x = 30 m |
+| `light_turning_red` | the `red_light` layout with a light green at t0 that turns yellow, then red, in the horizon |
 """
 
 from __future__ import annotations
@@ -111,8 +112,10 @@ def _agent_tracks(specs: list[AgentSpec]):
 def make_scene(name: str, lanes: list[Lane], route_ids: tuple[int, ...], ego_path_xy: np.ndarray,
                speed_mps: float = 10.0, accel_mps2: float = 0.0, agents: list[AgentSpec] | None = None,
                command: Command = Command.STRAIGHT, lights: tuple[TrafficLight, ...] = (),
-               intersection_ids: frozenset[int] = frozenset(), speed_limit_mps: float = 15.0) -> Scene:
-    """Assemble a synthetic scene; the ego follows `ego_path_xy` through the origin."""
+               intersection_ids: frozenset[int] = frozenset(), speed_limit_mps: float = 15.0,
+               light_states: np.ndarray | None = None) -> Scene:
+    """Assemble a synthetic scene; the ego follows `ego_path_xy` through the origin. `light_states`
+    (len(lights), 41) are the truth states over the horizon (default: the t0 states held)."""
     hist, fut = _ego_on_path(np.asarray(ego_path_xy, dtype=np.float64), speed_mps, accel_mps2)
     accel = np.full(len(HISTORY_TIMES_S), 0.0)
     ego = EgoState(hist[:, :2], hist[:, 2], hist[:, 3], accel, EGO_LENGTH_M, EGO_WIDTH_M)
@@ -120,7 +123,7 @@ def make_scene(name: str, lanes: list[Lane], route_ids: tuple[int, ...], ego_pat
     by_id = {lane.id: lane for lane in lanes}
     route_xy = np.vstack([by_id[i].center_xy_m for i in route_ids])
     keep = np.concatenate([[True], np.linalg.norm(np.diff(route_xy, axis=0), axis=1) > 1e-6])
-    truth = GroundTruth(fut[:, :3], futures, Route(route_ids, route_xy[keep]))
+    truth = GroundTruth(fut[:, :3], futures, Route(route_ids, route_xy[keep]), light_states=light_states)
     return Scene(scene_id=f"synthetic:{name}", frame=Frame(np.zeros(2), 0.0), ego=ego, agents=ag,
                  map=MapData(tuple(lanes), traffic_lights=lights, intersection_lane_ids=intersection_ids),
                  command=command, speed_limit_mps=speed_limit_mps, truth=truth, source=f"synthetic:{name}")
@@ -182,21 +185,39 @@ def oncoming_lane(speed_mps: float = 10.0) -> Scene:
     return make_scene("oncoming_lane", [ego_lane, other], (1,), ego_lane.center_xy_m, speed_mps, agents=[car])
 
 
-def red_light(speed_mps: float = 8.0, state: LightState = LightState.RED) -> Scene:
+def _light_layout():
     """Approach lane 1 up to the stop line at x = 30, junction lane 2 (controlled) to x = 45, exit lane 3."""
     approach = lane_from_center(1, straight(-50.0, 30.0, 0.0), successors=(2,))
     junction = lane_from_center(2, straight(30.0, 45.0, 0.0, 8), successors=(3,), predecessors=(1,))
     exit_ = lane_from_center(3, straight(45.0, 150.0, 0.0), predecessors=(2,))
     half = LANE_WIDTH_M / 2
-    light = TrafficLight(2, state, np.array([[30.0, half], [30.0, -half]]))
-    return make_scene("red_light", [approach, junction, exit_], (1, 2, 3), straight(-50.0, 150.0, 0.0), speed_mps,
+    return [approach, junction, exit_], np.array([[30.0, half], [30.0, -half]])
+
+
+def red_light(speed_mps: float = 8.0, state: LightState = LightState.RED) -> Scene:
+    """A light in `state` (held over the horizon) governs junction lane 2 behind the stop line at x = 30."""
+    lanes, stop_line = _light_layout()
+    light = TrafficLight(2, state, stop_line)
+    return make_scene("red_light", lanes, (1, 2, 3), straight(-50.0, 150.0, 0.0), speed_mps,
                       lights=(light,), intersection_ids=frozenset())
+
+
+def light_turning_red(speed_mps: float = 8.0, green_s: float = 1.0, yellow_s: float = 1.5) -> Scene:
+    """The `red_light` layout; light 7 is GREEN at t0 (what the planner sees), YELLOW from `green_s`,
+    RED from `green_s + yellow_s` to the end of the horizon (the truth)."""
+    lanes, stop_line = _light_layout()
+    t = np.arange(AGENT_FUTURE_STEPS) * DT_S
+    states = np.where(t < green_s - 1e-9, LightState.GREEN,
+                      np.where(t < green_s + yellow_s - 1e-9, LightState.YELLOW, LightState.RED)).astype(np.int64)
+    light = TrafficLight(2, LightState.GREEN, stop_line, light_id=7)
+    return make_scene("light_turning_red", lanes, (1, 2, 3), straight(-50.0, 150.0, 0.0), speed_mps,
+                      lights=(light,), light_states=states[None])
 
 
 ALL_BUILDERS = {
     "straight_road": straight_road, "curve": curve, "lead_vehicle_braking": lead_vehicle_braking,
     "stopped_car": stopped_car, "junction_crossing": junction_crossing, "oncoming_lane": oncoming_lane,
-    "red_light": red_light,
+    "red_light": red_light, "light_turning_red": light_turning_red,
 }
 
 

@@ -7,7 +7,7 @@ import pytest
 import shapely
 
 from hybridplan.data import DataConfig, DataError, build_scene, load_commonroad, parse_commonroad, previous_scene
-from hybridplan.data.commonroad import FUTURE_STEPS, HISTORY_STEPS, PREVIOUS_STEPS
+from hybridplan.data.samples import FUTURE_STEPS, HISTORY_STEPS, PREVIOUS_STEPS
 from tests.conftest import SMALL_REAL_FILE
 
 
@@ -126,3 +126,61 @@ def test_bad_data_config_key_is_named():
         load_commonroad("unused", {"agent_radius": 3})
     with pytest.raises(ConfigError, match="stride_s"):
         load_config(DataConfig, {"stride_s": -1})
+
+
+def _copy_with_value(src, dst, obstacle_id: int, state_index: int, field: str, value: str):
+    """A copy of a real file with one trajectory value of one obstacle replaced."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(src)
+    obs = next(o for o in tree.getroot() if o.get("id") == str(obstacle_id))
+    obs.find("trajectory").findall("state")[state_index].find(f"{field}/exact").text = value
+    tree.write(dst)
+
+
+def test_an_infinite_speed_drops_its_obstacle_not_the_folder(tmp_path, data_dir, real_scenes):
+    """Regression (issue #15): one inf speed used to abort a folder load without naming file or obstacle."""
+    from hybridplan.data.cache import build_cache
+
+    ego = real_scenes[0].ego_track_id
+    _copy_with_value(data_dir / SMALL_REAL_FILE, tmp_path / SMALL_REAL_FILE, ego, 20, "velocity", "inf")
+    shutil.copy(data_dir / "USA_US101-15_1_T-1.xml", tmp_path / "USA_US101-15_1_T-1.xml")
+    scenes = load_commonroad(tmp_path)
+    report = scenes.report
+    assert report.bad_values == {SMALL_REAL_FILE: [f"obstacle {ego}: velocity is inf at time step 21 (obstacle dropped)"]}
+    assert report.obstacles_skipped["non_finite_value"] == 1 and report.files_read == 2
+    from_bad = [s for s in scenes if s.scene_id.startswith(SMALL_REAL_FILE[:-4])]
+    assert from_bad and len(from_bad) < len(real_scenes) and len(scenes) > len(from_bad)
+    assert all(s.ego_track_id != ego and ego not in s.agents.id for s in from_bad)
+    summary = build_cache(tmp_path, tmp_path / "cache", workers=1, progress=False)
+    assert summary["report"]["bad_values"] == report.bad_values and summary["samples"] == len(scenes)
+
+
+def test_a_bad_lanelet_skips_its_file_by_name(tmp_path, data_dir):
+    text = (data_dir / SMALL_REAL_FILE).read_text()
+    i = text.index("<x>", text.index("<lanelet")) + 3
+    (tmp_path / "bad_map.xml").write_text(text[:i] + "inf" + text[text.index("</x>", i):])
+    shutil.copy(data_dir / SMALL_REAL_FILE, tmp_path / SMALL_REAL_FILE)
+    scenes = load_commonroad(tmp_path)
+    assert scenes.report.files_skipped["unreadable"] == 1 and "bad_map.xml" in scenes.report.errors
+    assert "bad lanelet" in scenes.report.errors["bad_map.xml"] and len(scenes) > 0
+
+
+def test_static_obstacles_stay_for_the_whole_file(tmp_path, data_dir, real_scenes):
+    """A static obstacle has one state; it is an agent at every t0 (within the radius)."""
+    import xml.etree.ElementTree as ET
+
+    scene = real_scenes[0]
+    tree = ET.parse(data_dir / SMALL_REAL_FILE)
+    root = tree.getroot()
+    x, y = scene.frame.to_source(np.array([20.0, 0.0]))
+    ET.SubElement(root, "obstacle", id="99999").extend(ET.fromstring(
+        f"<o><role>static</role><type>parkedVehicle</type><shape><rectangle><length>4.0</length><width>2.0</width>"
+        f"</rectangle></shape><initialState><position><point><x>{x}</x><y>{y}</y></point></position>"
+        f"<orientation><exact>0.0</exact></orientation><time><exact>0</exact></time></initialState></o>"))
+    tree.write(tmp_path / SMALL_REAL_FILE)
+    again = load_commonroad(tmp_path / SMALL_REAL_FILE)
+    same = next(s for s in again if s.scene_id == scene.scene_id)
+    k = list(same.agents.id).index(99999)
+    np.testing.assert_allclose(same.agents.xy_m[k], [20.0, 0.0], atol=1e-6)
+    assert same.truth.agent_futures.valid[k].all() and np.all(same.truth.agent_futures.velocity_mps[k] == 0)

@@ -36,3 +36,32 @@ def test_fixture_specifics():
     assert not onc.map.lane(1).left_same_direction
     assert onc.agents.velocity_mps[0, 0] < 0
     assert synthetic.junction_crossing().map.intersection_lane_ids == {2, 4}
+
+
+def test_light_turning_red_truth_goes_green_yellow_red():
+    scene = synthetic.light_turning_red(green_s=1.0, yellow_s=1.5)
+    assert scene.map.traffic_lights[0].state == LightState.GREEN      # what the planner sees at t0
+    states = scene.truth.light_states[0]
+    assert list(states[:10]) == [LightState.GREEN] * 10
+    assert list(states[10:25]) == [LightState.YELLOW] * 15
+    assert list(states[25:]) == [LightState.RED] * 16
+    np.testing.assert_array_equal(scene.light_states_at(np.array([0, 9, 10, 24, 25, 40]))[0], [2, 2, 1, 1, 0, 0])
+    held = scene.observation().light_states_at(np.arange(41))
+    assert np.all(held == LightState.GREEN)
+
+
+def test_red_or_yellow_ahead_rule():
+    from hybridplan.data import red_or_yellow_ahead
+    from hybridplan.data.synthetic import _light_layout, make_scene, straight
+    from hybridplan.scene import TrafficLight
+
+    assert red_or_yellow_ahead(synthetic.light_turning_red())
+    assert red_or_yellow_ahead(synthetic.red_light(state=LightState.YELLOW))
+    assert not red_or_yellow_ahead(synthetic.red_light(state=LightState.GREEN))
+    lanes, line = _light_layout()
+    behind = TrafficLight(1, LightState.RED, line - [40.0, 0.0])       # on the route, but 10 m behind the ego
+    off_route = TrafficLight(3, LightState.RED, line + [20.0, 0.0])
+    scene = make_scene("behind", lanes, (1, 2), straight(-50.0, 45.0, 0.0), lights=(behind,))
+    assert not red_or_yellow_ahead(scene)
+    scene = make_scene("off_route", lanes, (1, 2), straight(-50.0, 45.0, 0.0), lights=(off_route,))
+    assert not red_or_yellow_ahead(scene)
