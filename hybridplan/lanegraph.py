@@ -7,7 +7,7 @@ follows each lane from where the ego entered it to where it left it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
 import numpy as np
@@ -93,11 +93,12 @@ def _lateral_neighbours(lane: Lane) -> set[int]:
 
 @dataclass
 class LaneTrace:
-    """Lanes visited in order, and for each move the point where it happened."""
+    """Lanes visited in order, and for each move the point where it happened (and its index in the path)."""
 
     lane_ids: list[int]
     move_points: list[np.ndarray]
     points_off_lane: int
+    move_index: list[int] = field(default_factory=list)
 
 
 def trace_lanes(index: LaneIndex, xy: np.ndarray, heading_rad: np.ndarray) -> LaneTrace:
@@ -106,6 +107,7 @@ def trace_lanes(index: LaneIndex, xy: np.ndarray, heading_rad: np.ndarray) -> La
     containing = index.lanes_at(xy)
     seq: list[int] = []
     moves: list[np.ndarray] = []
+    at: list[int] = []
     off = 0
     for k, lanes in enumerate(containing):
         if not lanes:
@@ -128,7 +130,50 @@ def trace_lanes(index: LaneIndex, xy: np.ndarray, heading_rad: np.ndarray) -> La
             continue
         seq.append(choice)
         moves.append(np.asarray(xy[k], dtype=np.float64))
-    return LaneTrace(seq, moves, off)
+        at.append(k)
+    return LaneTrace(seq, moves, off, at)
+
+
+def through_intersections(lanes: Mapping[int, Lane], trace: LaneTrace, xy: np.ndarray,
+                          inside_ids: Iterable[int]) -> LaneTrace:
+    """`trace` with each run of lanes inside an intersection replaced by the one intersection lane that
+    links the lane before the run to the lane after it (successor links), the one closest to the path.
+
+    Intersection lanelets overlap, so a traced path hops between crossing lanelets of other approaches;
+    the lane graph says which single lanelet joins the two roads. A run at the start or the end of the
+    trace needs only the link it has (a trace wholly inside: none); a run with no linking lane is kept.
+    """
+    inside = set(inside_ids)
+    ids, points, index = list(trace.lane_ids), list(trace.move_points), list(trace.move_index)
+    i = 0
+    while i < len(ids):
+        if ids[i] not in inside:
+            i += 1
+            continue
+        j = i
+        while j < len(ids) and ids[j] in inside:
+            j += 1
+        before = ids[i - 1] if i > 0 else None
+        after = ids[j] if j < len(ids) else None
+        candidates = [lid for lid in inside if lid in lanes
+                      and (before is None or lid in lanes[before].successors)
+                      and (after is None or after in lanes[lid].successors)]
+        if not candidates:
+            i = j
+            continue
+        path = xy[index[i]: index[j] + 1 if j < len(ids) else len(xy)][::5]  # a point per 0.5 s is enough
+        best = min(sorted(candidates), key=lambda lid: float(np.mean(_distances(lanes[lid].center_xy_m, path))))
+        ids[i:j], points[i:j], index[i:j] = [best], [points[i]], [index[i]]
+        i += 1
+    return LaneTrace(ids, points, trace.points_off_lane, index)
+
+
+def _distances(line_xy: np.ndarray, points_xy: np.ndarray) -> np.ndarray:
+    """Distance (P,) of each point to a polyline (as `project`, for many points at once)."""
+    a, ab = line_xy[:-1], np.diff(line_xy, axis=0)
+    rel = points_xy[:, None, :] - a[None]
+    t = np.clip((rel * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=1), 1e-12), 0.0, 1.0)
+    return np.min(np.linalg.norm(rel - t[..., None] * ab, axis=2), axis=1)
 
 
 def _pick_successor(lanes: Mapping[int, Lane], lane: Lane, command: Command) -> int | None:

@@ -96,6 +96,8 @@ class ScenarioRecord:
     intersection_lane_ids: frozenset[int]
     tracks: dict[int, Track]
     files: tuple[str, ...] = ()
+    intersections_from_file: bool = False
+    """The file has intersection elements: `intersection_lane_ids` and the route through them follow it."""
     source_step_s: float = 0.1
     light_states: dict[int, np.ndarray] = field(default_factory=dict)
     governed_lanes: tuple[GovernedLane, ...] = ()

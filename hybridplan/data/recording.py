@@ -180,6 +180,7 @@ def to_record(run: list[tuple[SourceFile, float]], report: LoadReport) -> Scenar
     return ScenarioRecord(
         path=path, stem=stem, map_name=map_name_of(stem), lanes=first.lanes,
         intersection_lane_ids=first.intersection_lane_ids, tracks=tracks,
+        intersections_from_file=first.intersections_from_file,
         files=tuple(src.path for src, _ in run), source_step_s=first.step_s, light_states=lights,
         governed_lanes=first.governed_lanes,
         stop_lines_xy_m=first.stop_lines_xy_m)

@@ -12,10 +12,11 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+import shapely
 
 from hybridplan.data.config import DataConfig
 from hybridplan.data.record import DataError, LoadReport, SampleSpec, ScenarioRecord, Track
-from hybridplan.lanegraph import build_route, command_from_route, project, trace_lanes
+from hybridplan.lanegraph import build_route, command_from_route, through_intersections, trace_lanes
 from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, AgentFutures, Agents, EgoState, Frame,
                               GroundTruth, Lane, LightState, MapData, Route, Scene, SceneValidationError,
                               TrafficLight)
@@ -93,6 +94,8 @@ def _build_scene(record: ScenarioRecord, ego_id: int, t0_step: int, config: Data
     if not trace.lane_ids:
         raise DataError(f"{tag}: the ego future lies on no lanelet")
     lanes_by_id = record.lane_index.by_id
+    if record.intersections_from_file:
+        trace = through_intersections(lanes_by_id, trace, dense[:, :2], record.intersection_lane_ids)
     route_src = build_route(lanes_by_id, trace.lane_ids, trace.move_points, frame.origin_xy_m,
                             config.route_min_length_m)
     rule = config.command
@@ -127,16 +130,26 @@ def record_stem_of(scene: Scene) -> str:
 
 
 def red_or_yellow_ahead(scene: Scene) -> bool:
-    """A light governing a lane of the recorded route, with its stop line ahead of the ego, is red or
-    yellow at some step of the horizon (ground truth)."""
+    """The recorded route crosses, ahead of the ego, the stop line of a light that governs a route lane
+    and is red or yellow at some step of the horizon (ground truth).
+
+    Crossing the line, not only listing the lane, matters at intersections whose lanelets overlap:
+    a route traced through overlapping lanelets may name a lane of another approach.
+    """
     truth = scene.require_truth()
     route_ids = set(truth.route.lane_ids)
-    line = truth.route.centerline_xy_m
     states = scene.light_states_at(np.arange(AGENT_FUTURE_STEPS))
-    s_ego = project(line, np.zeros(2))[0]
-    return any(light.lane_id in route_ids and np.isin(states[row], _STOP_STATES).any()
-               and project(line, light.stop_line_xy_m.mean(axis=0))[0] > s_ego
-               for row, light in enumerate(scene.map.traffic_lights))
+    rows = [row for row, light in enumerate(scene.map.traffic_lights)
+            if light.lane_id in route_ids and np.isin(states[row], _STOP_STATES).any()]
+    if not rows:
+        return False
+    route = shapely.LineString(truth.route.centerline_xy_m)
+    s_ego = route.project(shapely.Point(0.0, 0.0))
+    for row in rows:
+        crossing = shapely.get_parts(route.intersection(shapely.LineString(scene.map.traffic_lights[row].stop_line_xy_m)))
+        if any(route.project(p) > s_ego for p in crossing if isinstance(p, shapely.Point)):
+            return True
+    return False
 
 
 def _lanes_near(record: ScenarioRecord, frame: Frame, radius_m: float) -> tuple[Lane, ...]:

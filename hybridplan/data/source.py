@@ -72,27 +72,32 @@ class SourceFile:
     lanes: list[Lane]
     intersection_lane_ids: frozenset[int]
     tracks: dict[int, SourceTrack]
+    intersections_from_file: bool = False
     lights: dict[int, np.ndarray] = field(default_factory=dict)
     governed_lanes: tuple[GovernedLane, ...] = ()
     stop_lines_xy_m: tuple[np.ndarray, ...] = ()
     report: LoadReport = field(default_factory=LoadReport)
 
 
-class _DropDeprecatedFormat(logging.Filter):
-    """The reader logs one line per 2020a `successorsLeft/Right/Straight` tag; they are harmless."""
+class _ReaderLog(logging.Filter):
+    """Keeps the reader's log lines off the console: the one line per 2020a `successorsLeft/Right/Straight`
+    tag is harmless and dropped; any other line (an invalid scenario tag, ...) is counted as a reader warning."""
+
+    def __init__(self):
+        super().__init__()
+        self.count = 0
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return "deprecated format" not in record.getMessage()
-
-
-_QUIET = _DropDeprecatedFormat()
+        self.count += "deprecated format" not in record.getMessage()
+        return False
 
 
 def _open(path: Path):
     from commonroad.common.file_reader import CommonRoadFileReader
 
     logger = logging.getLogger("commonroad.common.reader.file_reader_xml")
-    logger.addFilter(_QUIET)
+    log = _ReaderLog()
+    logger.addFilter(log)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -100,8 +105,8 @@ def _open(path: Path):
         except Exception as exc:  # the reader raises many types (lxml, KeyError, AttributeError, ...)
             raise DataError(f"{path}: cannot read CommonRoad file ({type(exc).__name__}: {exc})") from None
         finally:
-            logger.removeFilter(_QUIET)
-    return scenario, len(caught)
+            logger.removeFilter(log)
+    return scenario, len(caught) + log.count
 
 
 def read_source(path: str | Path) -> SourceFile:
@@ -141,6 +146,7 @@ def read_source(path: str | Path) -> SourceFile:
     return SourceFile(
         path=str(path), stem=stem_of(path), step_s=step_s, last_step=last_step, lanes=lanes,
         intersection_lane_ids=_intersection_ids(network, lanes), tracks=tracks,
+        intersections_from_file=bool(network.intersections),
         lights={i: _codes(tl, last_step) for i, tl in lights.items()},
         governed_lanes=_governed_lanes(network, known_lights), stop_lines_xy_m=_plain_stop_lines(network),
         report=report)
