@@ -139,7 +139,8 @@ def _jobs(sources: Sequence[Path], config: DataConfig, out: Path) -> list[tuple]
 def build_cache(source: str | Path | Sequence[str | Path], out: str | Path, config: DataConfig | None = None,
                 workers: int = 2, progress: bool = True) -> dict:
     """Parse every CommonRoad file of one or several sources (files or folders) into the cache `out`;
-    returns the summary written to summary.json. Raises `DataError` for a missing or empty source."""
+    returns the summary written to summary.json. Raises `DataError` for a missing source or a folder
+    without .xml files (a folder whose files give no sample makes an empty cache, its report says why)."""
     config = config or DataConfig()
     sources = [Path(source)] if isinstance(source, (str, Path)) else [Path(s) for s in source]
     if not sources:
@@ -169,8 +170,6 @@ def build_cache(source: str | Path | Sequence[str | Path], out: str | Path, conf
                       split=split_of[b.map_name], family=config.family_of(b.map_name),
                       red_or_yellow_ahead=spec.red_or_yellow_ahead)
             for b in built for spec in b.samples]
-    if not rows:
-        raise DataError(f"{', '.join(map(str, sources))}: no usable samples ({report})")
     with open(out / "samples.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(_COLUMNS)

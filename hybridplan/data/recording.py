@@ -187,9 +187,12 @@ def to_record(run: list[tuple[SourceFile, float]], report: LoadReport) -> Scenar
 
 
 def _continues(prev: SourceFile | None, tid: int, track: SourceTrack) -> bool:
-    """Obstacle `tid` runs from the previous window's last step into this window's first."""
-    return prev is not None and tid in prev.tracks and prev.tracks[tid].steps[-1] == prev.last_step \
-        and track.steps[0] == 0
+    """Obstacle `tid` runs from the previous window's last step into this window's first (or stands
+    in both: a static obstacle)."""
+    if prev is None or tid not in prev.tracks:
+        return False
+    before = prev.tracks[tid]
+    return (before.static and track.static) or (before.steps[-1] == prev.last_step and track.steps[0] == 0)
 
 
 def _joined_track(track_id: int, parts: list[tuple[SourceTrack, np.ndarray, np.ndarray]], n_steps: int) -> Track:

@@ -1,5 +1,6 @@
 import csv
 import json
+from collections import Counter
 
 import pytest
 
@@ -53,7 +54,7 @@ def test_build_cache_on_real_files(tmp_path, data_dir):
 
 SIND_WINDOWS = ["CHN_SIND-8021_75_T-150.cr.xml", "CHN_SIND-8021_150_T-225.cr.xml", "CHN_SIND-852_1_T-75.cr.xml",
                 "CHN_SIND-852_75_T-150.cr.xml", "CHN_SIND-861_1_T-75.cr.xml", "CHN_SIND-861_75_T-150.cr.xml"]
-CR_FILES = ["USA_US101-10_1_T-1.xml", "USA_US101-22_1_T-1.xml", "USA_US101-3_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
+CR_FILES = ["USA_US101-10_1_T-1.xml", "USA_US101-22_1_T-1.xml", "USA_US101-3_1_T-1.xml", "DEU_Muc-3_1_T-1.xml"]
 
 
 def _folder(root, source, names):
@@ -72,17 +73,16 @@ def mixed_cache(tmp_path_factory, data_dir):
     cr = _folder(tmp / "cr", data_dir, CR_FILES)
     sd = _folder(tmp / "sind", sind, SIND_WINDOWS)
     summary = build_cache([cr, sd], tmp / "cache", workers=2, progress=False)
-    alone = build_cache(cr, tmp / "cache_cr", workers=1, progress=False)
-    return tmp / "cache", summary, alone
+    return tmp / "cache", summary
 
 
 def test_multi_source_build_counts_families(mixed_cache):
-    root, summary, _ = mixed_cache
+    root, summary = mixed_cache
     rows = list(csv.DictReader(open(root / "samples.csv")))
     assert summary["samples"] == len(rows) and summary["report"]["files_read"] == 10
     assert summary["report"]["records"] == 4 + 3 and summary["report"]["windows_joined"] == 6
     families = {r["family"] for r in rows}
-    assert families == {"ngsim_highway", "sumo", "sind"}
+    assert families == {"ngsim_highway", "sind"}
     for family, counts in summary["samples_per_family"].items():
         assert counts["all"] == sum(r["family"] == family for r in rows)
         assert sum(counts[s] for s in ("train", "val", "test")) == counts["all"]
@@ -92,7 +92,7 @@ def test_multi_source_build_counts_families(mixed_cache):
 
 
 def test_sind_splits_are_recording_disjoint(mixed_cache):
-    root, summary, alone = mixed_cache
+    root, summary = mixed_cache
     rows = [r for r in SceneCache(root).rows if r.family == "sind"]
     split_of: dict[str, set] = {}
     for r in rows:
@@ -101,13 +101,16 @@ def test_sind_splits_are_recording_disjoint(mixed_cache):
     assert sorted(split_of) == ["CHN_SIND-8021", "CHN_SIND-852", "CHN_SIND-861"]
     assert all(len(s) == 1 for s in split_of.values())
     assert {next(iter(s)) for s in split_of.values()} == {"train", "val", "test"}
-    # adding SinD leaves the CommonRoad maps where a CommonRoad-only build puts them
+    # adding SinD leaves the CommonRoad maps where the same maps alone go
+    rows_per_map = Counter(r.map_name for r in SceneCache(root).rows)
+    maps = [m for split in summary["splits"].values() for m in split if not m.startswith("CHN_SIND")]
+    alone = assign_splits({m: rows_per_map[m] for m in maps}, DataConfig())
     for split in ("train", "val", "test"):
-        assert [m for m in summary["splits"][split] if not m.startswith("CHN_SIND")] == alone["splits"][split]
+        assert [m for m in summary["splits"][split] if not m.startswith("CHN_SIND")] == alone[split]
 
 
 def test_joined_sind_scenes_come_back_from_the_cache(mixed_cache):
-    root, _, _ = mixed_cache
+    root, _ = mixed_cache
     cache = SceneCache(root)
     row = next(r for r in cache.rows if r.stem == "CHN_SIND-8021_75_T-225" and r.t0_step > 400)
     scene = cache.scene(row)
@@ -122,7 +125,7 @@ def test_old_caches_ask_for_a_rebuild(mixed_cache, tmp_path):
 
     from hybridplan.data import DataError
 
-    root, _, _ = mixed_cache
+    root, _ = mixed_cache
     old = tmp_path / "old"
     shutil.copytree(root, old)
     summary = json.loads((old / "summary.json").read_text())

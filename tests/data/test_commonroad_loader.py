@@ -152,8 +152,8 @@ def test_an_infinite_speed_drops_its_obstacle_not_the_folder(tmp_path, data_dir,
     from_bad = [s for s in scenes if s.scene_id.startswith(SMALL_REAL_FILE[:-4])]
     assert from_bad and len(from_bad) < len(real_scenes) and len(scenes) > len(from_bad)
     assert all(s.ego_track_id != ego and ego not in s.agents.id for s in from_bad)
-    summary = build_cache(tmp_path, tmp_path / "cache", workers=1, progress=False)
-    assert summary["report"]["bad_values"] == report.bad_values and summary["samples"] == len(scenes)
+    summary = build_cache(tmp_path / SMALL_REAL_FILE, tmp_path / "cache", workers=1, progress=False)
+    assert summary["report"]["bad_values"] == report.bad_values and summary["samples"] == len(from_bad)
 
 
 def test_a_bad_lanelet_skips_its_file_by_name(tmp_path, data_dir):
@@ -179,8 +179,7 @@ def test_static_obstacles_stay_for_the_whole_file(tmp_path, data_dir, real_scene
         f"</rectangle></shape><initialState><position><point><x>{x}</x><y>{y}</y></point></position>"
         f"<orientation><exact>0.0</exact></orientation><time><exact>0</exact></time></initialState></o>"))
     tree.write(tmp_path / SMALL_REAL_FILE)
-    again = load_commonroad(tmp_path / SMALL_REAL_FILE)
-    same = next(s for s in again if s.scene_id == scene.scene_id)
+    same = build_scene(parse_commonroad(tmp_path / SMALL_REAL_FILE), scene.ego_track_id, scene.t0_step)
     k = list(same.agents.id).index(99999)
     np.testing.assert_allclose(same.agents.xy_m[k], [20.0, 0.0], atol=1e-6)
     assert same.truth.agent_futures.valid[k].all() and np.all(same.truth.agent_futures.velocity_mps[k] == 0)

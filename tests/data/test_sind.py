@@ -195,8 +195,10 @@ def test_wrong_time_step_header_warns_naming_the_file(sind_dir, tmp_path):
 
 
 def test_right_header_does_not_warn(sind_dir, data_dir, recwarn):
-    load_commonroad(sind_dir / SIND_FILE)
-    load_commonroad(data_dir / "USA_US101-10_1_T-1.xml")
+    from hybridplan.data.source import read_source
+
+    assert not read_source(sind_dir / SIND_FILE).report.header_mismatch
+    assert not read_source(data_dir / "USA_US101-10_1_T-1.xml").report.header_mismatch
     assert not [w for w in recwarn if issubclass(w.category, DataWarning)]
 
 
