@@ -1,6 +1,7 @@
 """Traffic lights: TLC on recorded states (eval) and on the t0 state (rank), and PDM-Closed's red-light stops.
 
-`light_turning_red`: the light governs the approach lane, whose end is the stop line at x = 30 m; the
+`light_turning_red`: the light governs the junction lane past the stop line at x = 30 m (as the loader
+writes SinD's lights; a light on the approach lane whose end is the line is scored the same way); the
 ego (box 4.8 m, centre at x = 0) drives at the scene speed, so a constant-speed plan's front reaches the
 line when 2.4 + v t = 30.
 """
