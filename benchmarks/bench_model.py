@@ -1,7 +1,9 @@
 """AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps),
-feature extraction ms, peak memory. Last line: one JSON object.
+feature extraction ms, peak memory, and with a dataset cache the val figures of the top mode (FDE, jerk
+proxy, how often it is the oracle mode) and min-over-modes FDE. Last line: one JSON object.
 
     python benchmarks/bench_model.py [--checkpoint checkpoints/anchdrive.pt] [--repeats 50]
+        [--data CACHE] [--val-samples 1000]
 
 Batch 1 runs on one thread (the planner shares the CPU); batch 64 on --threads (default 1). Scenes come from
 two small CommonRoad files of the shared data. Without the checkpoint an untrained model of
@@ -47,6 +49,8 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", default=str(ROOT / "checkpoints" / "anchdrive.pt"))
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--threads", type=int, default=1, help="threads for the batch-64 runs (1: on a shared CPU more threads oversubscribe)")
+    p.add_argument("--data", help="dataset cache (hybridplan data build) for the val figures; without it they are null")
+    p.add_argument("--val-samples", type=int, default=1000, help="val samples, evenly spread over the split")
     args = p.parse_args(argv)
     ck = Path(args.checkpoint)
     if ck.is_file():
@@ -64,20 +68,26 @@ def main(argv=None) -> int:
     it = iter(range(10 ** 9))
     feat_ms = _ms(lambda: policy.features(scenes[next(it) % 64]), args.repeats * 4)
     batch1 = collate([policy.features(scenes[0])])
-    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
     rows = []
+    default_steps = policy.denoising_steps
     with torch.inference_mode():
+        noise1 = policy.noise(scenes[:1])
         for steps in range(1, 6):
-            net_ms = _ms(lambda: policy.net.sample(batch1, steps, gen()), args.repeats)
+            net_ms = _ms(lambda: policy.net.sample(batch1, steps, noise1, max(steps - 1, policy.inference_t)),
+                         args.repeats)
             policy.denoising_steps = steps
+            policy.inference_t = max(steps - 1, policy.inference_t)
             total_ms = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
             rows.append((steps, net_ms, total_ms))
-        policy.denoising_steps = 2
+        policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
+        b1 = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
         torch.set_num_threads(args.threads)
         batch64 = collate([policy.features(s) for s in scenes])
-        net64 = _ms(lambda: policy.net.sample(batch64, 2, gen()), max(5, args.repeats // 5), warmup=2)
+        noise64 = policy.noise(scenes)
+        net64 = _ms(lambda: policy.net.sample(batch64, default_steps, noise64), max(5, args.repeats // 5), warmup=2)
         total64 = _ms(lambda: policy.propose_batch(scenes), max(5, args.repeats // 5), warmup=2)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    val = _val_figures(policy, args.data, args.val_samples) if args.data else {}
 
     print(f"AnchDrive inference on CPU ({source}; {params} parameters; torch {torch.__version__})")
     print(f"feature extraction (raster + tokens), 1 thread: {feat_ms:.2f} ms per scene")
@@ -87,13 +97,37 @@ def main(argv=None) -> int:
     print(f"batch 64, 2 steps, {args.threads} threads: network {net64 / 64:.2f} ms per scene, "
           f"propose incl. features {total64 / 64:.2f} ms per scene")
     print(f"peak RSS {peak_mb:.0f} MB (at start of timing {rss0 / 1024:.0f} MB)")
-    b1 = rows[1][2]
-    print(json.dumps({"params": params, "ms_batch1": round(b1, 3), "ms_batch1_network": round(rows[1][1], 3),
+    print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1")
+    if val:
+        print(f"val ({val['val_samples']} samples): top-mode FDE {val['val_top_fde_m']:.2f} m, min FDE "
+              f"{val['val_min_fde_m']:.2f} m, top mode = oracle {100 * val['top_is_oracle_fraction']:.1f} %, "
+              f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³")
+    print(json.dumps({"params": params, "ms_batch1": round(b1, 3),
+                      "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),
                       "ms_batch1_by_steps": {str(s): round(t, 3) for s, _, t in rows},
-                      "peak_rss_mb": round(peak_mb, 1), "checkpoint": source}))
+                      "peak_rss_mb": round(peak_mb, 1), "checkpoint": source,
+                      **{k: val.get(k) for k in ("jerk_proxy_top", "val_top_fde_m", "val_min_fde_m",
+                                                 "top_is_oracle_fraction", "val_samples")}}))
     return 0
+
+
+def _val_figures(policy: AnchDrivePolicy, data: str, n: int) -> dict:
+    """Top-mode FDE, min FDE, oracle fraction and jerk proxy on evenly spread val samples (one thread)."""
+    from hybridplan.data.cache import SceneCache
+    from hybridplan.model.train import evaluate
+
+    cache = SceneCache(data)
+    rows = cache.split("val")
+    rows = rows[:: max(1, len(rows) // n)][:n]
+    scenes = [cache.scene(r) for r in rows]
+    fx = policy.features
+    batch = collate([fx(s.observation()) for s in scenes], [fx.targets(s) for s in scenes])
+    m = evaluate(policy.net, batch, policy.device, policy.denoising_steps, policy.seed)
+    return {"jerk_proxy_top": round(m["jerk_proxy_top"], 3), "val_top_fde_m": round(m["fde_m"], 3),
+            "val_min_fde_m": round(m["min_fde_m"], 3), "top_is_oracle_fraction": round(m["top_is_oracle"], 4),
+            "val_samples": len(rows)}
 
 
 if __name__ == "__main__":

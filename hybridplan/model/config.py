@@ -127,6 +127,8 @@ class ForecastConfig(StrictModel):
     enabled: bool = True
     modes: int = Field(6, ge=1, le=16)
     layers: int = Field(1, ge=1, le=4)
+    median_weight: float = Field(1.0, ge=0)
+    """Weight of a plain L1 on mode 0, which makes it the single best forecast (the conditional median)."""
 
 
 class SubScoreConfig(StrictModel):
@@ -135,6 +137,8 @@ class SubScoreConfig(StrictModel):
     enabled: bool = True
     vocabulary: int = Field(64, ge=1, le=1024)
     """Residual k-means trajectories scored per training sample (beside the PDM proposals and the human)."""
+    train_candidates: int = Field(16, ge=1, le=1024)
+    """Candidates per sample (drawn at random from the scored set at every step) the head trains on."""
 
 
 class SelectionConfig(StrictModel):

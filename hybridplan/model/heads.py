@@ -113,9 +113,11 @@ class ForecastHead(nn.Module):
         return Forecast(agents.to_ego(local), coeffs_n, self.logit(tokens), agents)
 
 
-def forecast_loss(forecast: Forecast, agent_boxes: torch.Tensor, objects_mask: torch.Tensor) -> torch.Tensor:
+def forecast_loss(forecast: Forecast, agent_boxes: torch.Tensor, objects_mask: torch.Tensor,
+                  median_weight: float = 1.0) -> torch.Tensor:
     """Winner-takes-all L1 (mean over valid poses, |dx| + |dy|) over modes plus cross-entropy on the
-    winning mode, over object slots with a recorded future; `agent_boxes` (B, A ≥ N, 8, 4)."""
+    winning mode, plus `median_weight` × the L1 of mode 0 alone (so mode 0 is the conditional median,
+    the best single forecast), over object slots with a recorded future; `agent_boxes` (B, A ≥ N, 8, 4)."""
     n = forecast.xy_m.shape[1]
     gt = agent_boxes[:, :n]
     valid = (gt[..., 3] > 0.5) & objects_mask[..., None]                          # (B, N, 8)
@@ -128,7 +130,7 @@ def forecast_loss(forecast: Forecast, agent_boxes: torch.Tensor, objects_mask: t
         return forecast.logits.sum() * 0.0
     wta = ade.gather(-1, best[..., None]).squeeze(-1)[use].mean()
     ce = F.cross_entropy(forecast.logits[use], best[use])
-    return wta + ce
+    return wta + ce + median_weight * ade[..., 0][use].mean()
 
 
 class SubScoreHead(nn.Module):

@@ -294,11 +294,13 @@ class AnchDriveNet(nn.Module):
         parts["score"] = score_loss
         total = total + lc.traj_weight * traj_loss + lc.score_weight * score_loss
         if ctx.forecast is not None and "agent_boxes" in batch:
-            parts["forecast"] = forecast_loss(ctx.forecast, batch["agent_boxes"], batch["objects_mask"])
+            parts["forecast"] = forecast_loss(ctx.forecast, batch["agent_boxes"], batch["objects_mask"],
+                                              self.config.forecast.median_weight)
             total = total + lc.forecast_weight * parts["forecast"]
         if self.subscore_head is not None and "cand_xy" in batch:
-            logits = self.subscore_logits(ctx, batch["cand_xy"])
-            parts["subscore"] = subscore_loss(logits, batch["cand_scores"], batch["cand_mask"].float())
+            xy, scores, mask = _draw_candidates(batch, self.config.subscores.train_candidates)
+            logits = self.subscore_logits(ctx, xy)
+            parts["subscore"] = subscore_loss(logits, scores, mask.float())
             total = total + lc.subscore_weight * parts["subscore"]
         return total, {k: v.detach() for k, v in parts.items()}
 
@@ -339,6 +341,17 @@ class AnchDriveNet(nn.Module):
         if sel.rule == "imitation" or subscores is None:
             return scores
         return sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
+
+
+def _draw_candidates(batch: dict[str, torch.Tensor], n: int):
+    """`n` random candidates per sample (valid ones first) of the cached sub-score targets."""
+    xy, scores, mask = batch["cand_xy"], batch["cand_scores"], batch["cand_mask"]
+    if n >= xy.shape[1]:
+        return xy, scores, mask
+    key = torch.rand(mask.shape, device=xy.device) - mask.float()
+    idx = key.argsort(dim=1)[:, :n]
+    return (xy.gather(1, idx[..., None, None].expand(-1, -1, *xy.shape[2:])),
+            scores.gather(1, idx[..., None].expand(-1, -1, scores.shape[-1])), mask.gather(1, idx))
 
 
 def pose_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -25,7 +25,8 @@ class AgentForecast:
     """Learned multimodal futures of the scene's agents at 0.1 s for t = 0 .. 4 s (ego frame at t0).
 
     Rows follow `agent_rows` (indices into `scene.agents`: the nearest `max_objects` agents);
-    agents beyond them have no learned forecast.
+    agents beyond them have no learned forecast. Mode 0 is trained as the single best forecast (the
+    conditional median); `probs` are the modes' probabilities of being the closest to what happens.
     """
 
     agent_rows: np.ndarray    # (N,) int
