@@ -5,7 +5,7 @@ from hybridplan.config import load_config
 from hybridplan.model.config import FeatureConfig, ModelConfig
 from hybridplan.model.features import (EGO_DIM, OBJECT_DIM, RASTER_CHANNELS, FeatureExtractor, collate,
                                        resample_polylines)
-from hybridplan.scene import PolylineType
+from hybridplan.scene import AgentType, PolylineType
 
 
 def test_shapes_and_masks(scenes):
@@ -19,7 +19,7 @@ def test_shapes_and_masks(scenes):
     assert f.objects.shape == (t.max_objects, OBJECT_DIM)
     assert f.objects_mask.sum() == min(len(scene.agents), t.max_objects)
     assert np.all(f.objects[~f.objects_mask] == 0)
-    assert np.all(f.objects[f.objects_mask, 8:].sum(1) == 1)
+    assert np.all(f.objects[f.objects_mask, 8:8 + len(AgentType)].sum(1) == 1)
     n_map = f.map_mask.sum()
     assert 0 < n_map <= t.max_polylines
     assert f.map_points.shape == (t.max_polylines, t.points_per_polyline, 2)
@@ -88,3 +88,20 @@ def test_config_rejects_unknown_and_bad_keys():
     with pytest.raises(ConfigError, match="denoising_steps"):
         load_config(ModelConfig, {"diffusion": {"denoising_steps": 6}})
     assert PolylineType.STOP_LINE == 4
+
+
+def test_object_tokens_carry_the_observed_past(scenes):
+    from hybridplan.model.features import AGENT_HISTORY
+
+    fx = FeatureExtractor(FeatureConfig())
+    scene = max(scenes, key=lambda s: int(s.agents.history_valid.sum()))
+    f = fx(scene.observation())
+    rows = fx.object_order(scene)
+    a = scene.agents
+    base = 8 + len(AgentType)
+    past = f.objects[: len(rows), base:base + 2 * AGENT_HISTORY].reshape(len(rows), AGENT_HISTORY, 2)
+    ok = a.history_valid[rows, :AGENT_HISTORY]
+    want = (a.history_xy_m[rows, :AGENT_HISTORY] - a.xy_m[rows, None]) / 10.0
+    assert ok.any(), "the loader fills the observed past"
+    assert np.allclose(past[ok], want[ok], atol=1e-5) and np.all(past[~ok] == 0)
+    assert np.array_equal(f.objects[: len(rows), base + 2 * AGENT_HISTORY:], ok)
