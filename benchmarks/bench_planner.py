@@ -14,7 +14,8 @@ import torch
 
 from hybridplan.config import default_data_dir
 from hybridplan.data.commonroad import spread_scenes
-from hybridplan.planner import HybridPlanner, stage_latency
+from hybridplan.eval.latency import stage_latency
+from hybridplan.planner import HybridPlanner
 
 
 def main() -> int:

@@ -8,6 +8,11 @@ model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   torch_threads: 1          # process-wide intra-op threads for inference (null = torch's choice)
 proposals:
   include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
+  brake_decel_mps2: 3.0     # the always-present "brake in lane along the current heading" candidate
+plausibility:               # implausible plans rank last, whatever their scores
+  max_backward_m: 1.0       #   a pose this far behind the t0 position along the t0 heading
+  max_heading_step_rad: 1.5 #   a heading change this large between poses 0.5 s apart (a flip)
+  max_reverse_step_m: 0.5   #   a 0.5 s step this far backwards along the pose's own heading
 scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)
   enabled: true
   config: configs/scoring.yaml
@@ -19,7 +24,7 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   EC: 2.0
   confidence: 0.0           # weight of the model score (0.02 cost 1.0 EPDMS on 200 test samples; see docs/RESULTS.md)
   use_previous_plan: true   # rank EC against the plan from 0.5 s earlier when the caller passes it
-  gates: [NC, DAC, DDC, TLC]
+  gates: [NC, DAC, DDC, TLC]  # metric names (upper case); at least one of EP..EC must be > 0
 smoother:                   # OSQP comfort smoother on the winner
   enabled: true
   config: configs/solver.yaml

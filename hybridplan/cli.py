@@ -102,7 +102,7 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from hybridplan.planner import stage_latency_report
+    from hybridplan.eval.latency import stage_latency_report
 
     print(stage_latency_report(args.data or str(default_data_dir()), n_scenes=args.scenes, config=args.config))
     return 0

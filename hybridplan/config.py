@@ -1,11 +1,18 @@
 """One validated way to read configs: YAML file or dict → pydantic model, with key=value overrides.
 
-Every schema in the project derives from `StrictModel`, so an unknown key or a bad value is an
-error that names the file and the key path (`scoring.weights.ep: Input should be ...`).
+Every schema in the project derives from `StrictModel`, so an unknown key, a bad value or a
+non-finite number is an error that names the file and the key path (`scoring.weights.ep: Input
+should be ...`).
+
+Where the shipped files live: in a checkout, the repository's `configs/` and `checkpoints/`
+folders; in an installed wheel, the same folders packaged as `hybridplan._configs` and
+`hybridplan._checkpoints` (mapped onto the repository folders by `pyproject.toml`, so the
+repository holds one copy) and found through `importlib.resources`.
 """
 
 from __future__ import annotations
 
+import importlib.resources
 import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence, TypeVar
@@ -13,8 +20,24 @@ from typing import Any, Mapping, Sequence, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+_CHECKOUT = Path(__file__).resolve().parent.parent
+IN_CHECKOUT = (_CHECKOUT / "pyproject.toml").is_file() and (_CHECKOUT / "configs").is_dir()
+"""True when this package runs from the repository (source tree or editable install), not from a wheel."""
+
+
+def _shipped_dir(folder: str, package: str) -> Path:
+    """The repository's `folder` in a checkout, else the installed resource package `package`."""
+    if IN_CHECKOUT:
+        return _CHECKOUT / folder
+    return Path(str(importlib.resources.files(package)))
+
+
+CONFIG_DIR = _shipped_dir("configs", "hybridplan._configs")
+CHECKPOINT_DIR = _shipped_dir("checkpoints", "hybridplan._checkpoints")
+PROJECT_ROOT = _CHECKOUT if IN_CHECKOUT else None
+"""The repository root; None in an installed package."""
 DATA_ENV_VAR = "HYBRIDPLAN_DATA"
+_SHIPPED = {"configs": CONFIG_DIR, "checkpoints": CHECKPOINT_DIR}
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -26,15 +49,28 @@ class ConfigError(ValueError):
 class StrictModel(BaseModel):
     """Base of every config schema: unknown keys are rejected, values are validated on assignment."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, allow_inf_nan=False)
+
+
+def resolve_path(path: str | Path) -> Path:
+    """A path named in a config: absolute as is; `configs/…` and `checkpoints/…` are the shipped files
+    (repository folders or installed resources); anything else is relative to the project root in a
+    checkout, to the working directory in an installed package."""
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    if p.parts and p.parts[0] in _SHIPPED:
+        return _SHIPPED[p.parts[0]].joinpath(*p.parts[1:])
+    return (PROJECT_ROOT or Path.cwd()) / p
 
 
 def default_data_dir() -> Path:
-    """The CommonRoad folder: $HYBRIDPLAN_DATA, else ../shared/data/commonroad beside the project."""
+    """The CommonRoad folder: $HYBRIDPLAN_DATA, else ../shared/data/commonroad beside the project
+    (beside the working directory in an installed package)."""
     env = os.environ.get(DATA_ENV_VAR)
     if env:
         return Path(env)
-    return CONFIG_DIR.parent.parent / "shared" / "data" / "commonroad"
+    return (PROJECT_ROOT or Path.cwd()).parent / "shared" / "data" / "commonroad"
 
 
 def read_yaml(path: str | Path) -> dict:
@@ -46,12 +82,16 @@ def read_yaml(path: str | Path) -> dict:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML ({exc})") from None
+        raise ConfigError(f"{path}: invalid YAML ({_one_line(exc)})") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
     return data
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 def parse_overrides(items: Sequence[str]) -> dict:
@@ -67,7 +107,12 @@ def parse_overrides(items: Sequence[str]) -> dict:
             raise ConfigError(f"override {item!r}: empty key segment")
         for part in parts[:-1]:
             node = node.setdefault(part, {})
-        node[parts[-1]] = yaml.safe_load(raw)
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {part!r} was given a value earlier and has no keys")
+        try:
+            node[parts[-1]] = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({_one_line(exc)})") from None
     return out
 
 
@@ -103,7 +148,7 @@ def load_config(schema: type[M], source: str | Path | Mapping | None = None,
         for err in exc.errors():
             loc = ".".join(str(p) for p in err["loc"]) or "<root>"
             lines.append(f"{origin}: {loc}: {err['msg']}")
-        raise ConfigError("\n".join(lines)) from None
+        raise ConfigError("; ".join(lines)) from None
 
 
 def to_dict(model: BaseModel) -> dict[str, Any]:

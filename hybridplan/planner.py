@@ -1,4 +1,4 @@
-"""`HybridPlanner`: AnchDrive proposals → EPDMS ranking → OSQP comfort smoothing → re-check → plan.
+"""`HybridPlanner`: AnchDrive proposals → plausibility → EPDMS ranking → OSQP comfort smoothing → plan.
 
 Every stage can be switched off in `configs/planner.yaml`, so the baselines and ablations are
 configs, not code forks. `plan` never raises for a valid `Scene`: a failing stage falls back
@@ -6,10 +6,13 @@ and the result says which fallback fired.
 
 Ranking score of candidate i (weights in `ranking`)::
 
-    r_i = Π_{m ∈ gates} m_i · Σ_m w_m m_i / Σ_m w_m  +  w_conf · confidence_i
+    r_i = P_i · Π_{m ∈ gates} m_i · Σ_m w_m m_i / Σ_m w_m  +  w_conf · confidence_i
 
 with the gates NC, DAC, DDC, TLC and the weighted sub-scores EP, TTC, LK, HC, EC of the rank-mode
-scorer (forecasts from the t0 boxes, route from the command), and the model's confidence.
+scorer (forecasts from the t0 boxes, route from the command), the model's confidence, and the
+plausibility P_i (0 for a plan that drives backwards against the t0 heading or flips its heading;
+such plans always rank last). A "brake in lane along the current heading" candidate is always in
+the pool, so a plausible plan always exists.
 """
 
 from __future__ import annotations
@@ -20,14 +23,19 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
-from hybridplan.config import CONFIG_DIR, StrictModel, load_config
-from hybridplan.scene import FUTURE_TIMES_S, Scene
+from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
+from hybridplan.scene import FUTURE_TIMES_S, Scene, wrap_angle
 
-PROJECT_ROOT = CONFIG_DIR.parent
 GATES = ("NC", "DAC", "DDC", "TLC")
 WEIGHTED = ("EP", "TTC", "LK", "HC", "EC")
+METRICS = (*GATES, *WEIGHTED, "EPDMS")
+"""The rank and eval metric names (upper case) the planner, the evaluation and the tables read."""
+IMPLAUSIBLE_RANK = -1.0
+"""Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
+MAX_ABS_PREVIOUS_M = 1e4
+"""A previous plan with a coordinate beyond this is ignored like a non-finite one."""
 
 
 class ModelStage(StrictModel):
@@ -44,6 +52,19 @@ class ModelStage(StrictModel):
 class ProposalStage(StrictModel):
     include_pdm: bool = True
     """Rank the PDM-Closed proposals (route-following IDM × lateral offsets) beside the model's candidates."""
+    brake_decel_mps2: float = Field(3.0, gt=0)
+    """Deceleration of the always-present "brake in lane along the current heading" candidate."""
+
+
+class PlausibilityStage(StrictModel):
+    """What makes a plan implausible (it then ranks last whatever its scores)."""
+
+    max_backward_m: float = Field(1.0, gt=0)
+    """A pose further than this behind the t0 position, measured along the t0 heading."""
+    max_heading_step_rad: float = Field(1.5, gt=0)
+    """A heading change larger than this between consecutive poses (0.5 s apart, t0 included): a flip."""
+    max_reverse_step_m: float = Field(0.5, gt=0)
+    """A step between consecutive poses moving more than this backwards along the pose's own heading."""
 
 
 class ScorerStage(StrictModel):
@@ -61,6 +82,23 @@ class RankingWeights(StrictModel):
     use_previous_plan: bool = True
     """Where the caller passes the plan from 0.5 s earlier, rank EC against it (temporal consistency)."""
     gates: list[str] = Field(default_factory=lambda: list(GATES))
+
+    @field_validator("gates")
+    @classmethod
+    def _known_metrics(cls, gates: list[str]) -> list[str]:
+        allowed = (*GATES, *WEIGHTED)
+        for g in gates:
+            if g not in allowed:
+                raise ValueError(f"unknown metric {g!r}; gates are metric names from {', '.join(allowed)}")
+        if len(set(gates)) != len(gates):
+            raise ValueError(f"a metric is named twice in {gates}")
+        return gates
+
+    @model_validator(mode="after")
+    def _some_weight(self) -> "RankingWeights":
+        if not any(getattr(self, m) > 0 for m in WEIGHTED):
+            raise ValueError(f"at least one of {', '.join(WEIGHTED)} must be > 0 (all 0 ranks every candidate equal)")
+        return self
 
 
 class SmootherStage(StrictModel):
@@ -80,16 +118,11 @@ class FallbackStage(StrictModel):
 class PlannerConfig(StrictModel):
     model: ModelStage = Field(default_factory=ModelStage)
     proposals: ProposalStage = Field(default_factory=ProposalStage)
+    plausibility: PlausibilityStage = Field(default_factory=PlausibilityStage)
     scorer: ScorerStage = Field(default_factory=ScorerStage)
     ranking: RankingWeights = Field(default_factory=RankingWeights)
     smoother: SmootherStage = Field(default_factory=SmootherStage)
     fallback: FallbackStage = Field(default_factory=FallbackStage)
-
-
-def resolve_path(path: str) -> Path:
-    """Config paths are relative to the project root unless absolute."""
-    p = Path(path)
-    return p if p.is_absolute() else PROJECT_ROOT / p
 
 
 @dataclass
@@ -105,16 +138,30 @@ class PlanResult:
     anchors_xyh: np.ndarray
     """(M, 8, 3) the anchor each candidate started from (equal to the candidate for PDM proposals)."""
     anchor_source: tuple[str, ...]
+    """Per candidate: static / a dynamic head name / pdm_closed / constant_velocity / brake."""
     model_scores: np.ndarray
     sub_scores: dict[str, np.ndarray]
     ranking_scores: np.ndarray
+    plausible: np.ndarray
+    """(M,) False for a candidate that drives backwards against the t0 heading or flips its heading."""
     chosen_index: int
     smoothed: bool
     fallbacks: list[str] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
     unsafe: bool = False
-    """Every candidate failed a gate; the least bad one was taken."""
+    """Every plausible candidate failed a gate; the least bad one was taken."""
     proposal_source: str = "model"
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """The pool to rank: (M, 8, 3) plans, their anchors, labels and model confidences."""
+
+    plans_xyh: np.ndarray
+    anchors_xyh: np.ndarray
+    labels: tuple[str, ...]
+    confidence: np.ndarray
+    source: str
 
 
 class HybridPlanner:
@@ -162,12 +209,16 @@ class HybridPlanner:
     # ------------------------------------------------------------------------------------
     def plan(self, scene: Scene, previous_xyh: np.ndarray | None = None) -> PlanResult:
         """Plan one scene. `previous_xyh`: this planner's plan from 0.5 s earlier, (8, 3) in this
-        scene's ego frame; when given, the ranking's EC term favours candidates consistent with it."""
+        scene's ego frame; when given, the ranking's EC term favours candidates consistent with it.
+        A previous plan of another shape is a `ValueError`; a non-finite one is ignored and flagged."""
         return self.plan_batch([scene], None if previous_xyh is None else [previous_xyh])[0]
 
     def plan_batch(self, scenes: Sequence[Scene],
                    previous_xyh: Sequence[np.ndarray | None] | None = None) -> list[PlanResult]:
         """Plan several scenes; the model runs once on the whole batch."""
+        if previous_xyh is not None and len(previous_xyh) != len(scenes):
+            raise ValueError(f"previous_xyh: {len(previous_xyh)} plans for {len(scenes)} scenes")
+        previous = [_previous_plan(p) for p in (previous_xyh if previous_xyh is not None else [None] * len(scenes))]
         observations = [s.observation() for s in scenes]
         t0 = time.perf_counter()
         proposals, model_failure = None, None
@@ -184,19 +235,60 @@ class HybridPlanner:
                 fallbacks.append(f"model_unavailable: {self.model_error}")
             if model_failure:
                 fallbacks.append(model_failure)
+            prev, note = previous[k]
+            if note:
+                fallbacks.append(note)
             props = proposals[k] if proposals is not None else None
-            prev = None if previous_xyh is None else previous_xyh[k]
             results.append(self._finish(obs, props, fallbacks, model_ms, prev))
         return results
 
     def _finish(self, scene: Scene, props, fallbacks: list[str], model_ms: float,
                 previous: np.ndarray | None) -> PlanResult:
         timings = {"model": model_ms}
+        # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane
         t = time.perf_counter()
-        source = "model"
+        pool = self._candidates(scene, props, fallbacks)
+        timings["proposals"] = (time.perf_counter() - t) * 1e3
+
+        # 2. plausibility: nothing that drives backwards or flips its heading may win
+        plausible = plausible_plans(pool.plans_xyh, scene, self.config.plausibility)
+        if not plausible.all():
+            fallbacks.append(f"implausible_candidates: {int((~plausible).sum())} of {len(plausible)} drive backwards "
+                             "or flip heading; ranked last")
+
+        # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
+        t = time.perf_counter()
+        sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, fallbacks, previous)
+        timings["scoring"] = (time.perf_counter() - t) * 1e3
+        gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(plausible))
+        unsafe = bool(sub) and not np.any((gate > 0) & plausible)
+        if unsafe:
+            ranking = self.least_bad_score(sub, pool.confidence)
+            fallbacks.append("all_candidates_unsafe: least bad candidate taken")
+        ranking = np.where(plausible, ranking, IMPLAUSIBLE_RANK)
+        best = int(np.argmax(ranking))
+        raw = np.asarray(pool.plans_xyh[best], dtype=np.float64)
+
+        # 4. smoothing, kept only if the smoothed plan is still plausible
+        t = time.perf_counter()
+        final, smoothed = self._smooth(scene, raw, sub, ranking[best], pool.confidence[best], best, fallbacks,
+                                       previous)
+        if smoothed and not plausible_plans(final[None], scene, self.config.plausibility)[0]:
+            fallbacks.append("smoothing_rejected: the smoothed plan is implausible; raw winner kept")
+            final, smoothed = raw, False
+        timings["smoothing"] = (time.perf_counter() - t) * 1e3
+        timings["total"] = sum(timings.values())
+        return PlanResult(trajectory_xyh=final, raw_trajectory_xyh=raw, candidates_xyh=np.asarray(pool.plans_xyh),
+                          anchors_xyh=np.asarray(pool.anchors_xyh), anchor_source=pool.labels,
+                          model_scores=pool.confidence, sub_scores=sub, ranking_scores=ranking, plausible=plausible,
+                          chosen_index=best, smoothed=smoothed, fallbacks=fallbacks, timings_ms=timings,
+                          unsafe=unsafe, proposal_source=pool.source)
+
+    def _candidates(self, scene: Scene, props, fallbacks: list[str]) -> _Candidates:
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
+            source = "model"
             if self.config.proposals.include_pdm:
                 pdm, pdm_source = self._fallback_proposals(scene, fallbacks)
                 cands, anchors = np.concatenate([cands, pdm]), np.concatenate([anchors, pdm])
@@ -206,25 +298,10 @@ class HybridPlanner:
                 fallbacks.append("model_output_not_finite")
             cands, source = self._fallback_proposals(scene, fallbacks)
             anchors, labels, conf = cands, (source,) * len(cands), np.zeros(len(cands))
-        timings["proposals"] = (time.perf_counter() - t) * 1e3
-
-        t = time.perf_counter()
-        sub, ranking = self._rank(scene, cands, conf, fallbacks, previous)
-        timings["scoring"] = (time.perf_counter() - t) * 1e3
-        gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(cands))
-        unsafe = bool(sub) and not np.any(gate > 0)
-        if unsafe:
-            ranking = self.least_bad_score(sub, conf)
-            fallbacks.append("all_candidates_unsafe: least bad candidate taken")
-        best = int(np.argmax(ranking))
-        raw = np.asarray(cands[best], dtype=np.float64)
-
-        t = time.perf_counter()
-        final, smoothed = self._smooth(scene, raw, sub, ranking[best], conf[best], best, fallbacks, previous)
-        timings["smoothing"] = (time.perf_counter() - t) * 1e3
-        timings["total"] = sum(timings.values())
-        return PlanResult(final, raw, np.asarray(cands), np.asarray(anchors), labels, conf, sub, ranking, best,
-                          smoothed, fallbacks, timings, unsafe, source)
+        brake = brake_in_lane_plan(scene, self.config.proposals.brake_decel_mps2)[None]
+        return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
+                           anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), brake]),
+                           labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source)
 
     def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set), else constant velocity."""
@@ -239,8 +316,14 @@ class HybridPlanner:
               previous: np.ndarray | None):
         if not self.config.scorer.enabled:
             return {}, conf.copy()
+        if previous is not None:
+            try:
+                sub = sub_scores(self.scorer.score(scene, cands, previous=previous))
+                return sub, self.ranking_score(sub, conf)
+            except Exception as exc:  # rank without EC's previous plan before giving up the gates
+                fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
         try:
-            sub = sub_scores(self.scorer.score(scene, cands, previous=previous))
+            sub = sub_scores(self.scorer.score(scene, cands))
         except Exception as exc:
             fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
             return {}, conf.copy()
@@ -250,8 +333,7 @@ class HybridPlanner:
         w = self.config.ranking
         gate = np.prod([sub[g] for g in w.gates], axis=0) if w.gates else np.ones(len(conf))
         weights = {m: getattr(w, m) for m in WEIGHTED}
-        total = sum(weights.values()) or 1.0
-        weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / total
+        weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / sum(weights.values())
         return gate * weighted + w.confidence * conf
 
     def least_bad_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
@@ -295,13 +377,62 @@ class HybridPlanner:
 
 def sub_scores(table) -> dict[str, np.ndarray]:
     """A ScoreTable's metrics keyed by their upper-case names (NC … EC, EPDMS)."""
-    return {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in (*GATES, *WEIGHTED, "EPDMS")}
+    return {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in METRICS}
+
+
+def _previous_plan(previous) -> tuple[np.ndarray | None, str | None]:
+    """The caller's previous plan checked at the API border: (plan or None, fallback note or None)."""
+    if previous is None:
+        return None, None
+    try:
+        arr = np.asarray(previous, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"previous_xyh: not a numeric array ({exc})") from None
+    if arr.shape != (len(FUTURE_TIMES_S), 3):
+        raise ValueError(f"previous_xyh: expected shape ({len(FUTURE_TIMES_S)}, 3) (x, y, heading at 0.5 .. 4 s "
+                         f"in this scene's ego frame), got {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) >= MAX_ABS_PREVIOUS_M):
+        return None, "previous_plan_ignored: not finite or beyond 1e4 m; EC ranked without it"
+    return arr, None
+
+
+def _along_t0_heading(scene: Scene, distance_m: np.ndarray) -> np.ndarray:
+    """(8, 3) poses `distance_m` ahead of the t0 pose along the t0 heading."""
+    xy0, h0 = scene.ego.history_xy_m[-1], float(scene.ego.history_heading_rad[-1])
+    xy = xy0 + distance_m[:, None] * np.array([np.cos(h0), np.sin(h0)])
+    return np.column_stack([xy, np.full(len(distance_m), h0)])
 
 
 def constant_velocity_plan(scene: Scene) -> np.ndarray:
     """Keep the current speed and heading for 4 s: (8, 3) poses."""
-    x = max(0.0, scene.ego.speed_mps) * FUTURE_TIMES_S
-    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    return _along_t0_heading(scene, max(0.0, scene.ego.speed_mps) * FUTURE_TIMES_S)
+
+
+def brake_in_lane_plan(scene: Scene, decel_mps2: float) -> np.ndarray:
+    """Brake at `decel_mps2` to a stop along the t0 heading: (8, 3) poses (always plausible)."""
+    v0 = max(0.0, scene.ego.speed_mps)
+    t = np.minimum(FUTURE_TIMES_S, v0 / decel_mps2)
+    return _along_t0_heading(scene, v0 * t - 0.5 * decel_mps2 * t * t)
+
+
+def plausible_plans(plans_xyh: np.ndarray, scene: Scene, cfg: PlausibilityStage) -> np.ndarray:
+    """(M,) False where a plan (M, 8, 3) is non-finite, reaches more than `max_backward_m` behind the
+    t0 pose along the t0 heading, turns by more than `max_heading_step_rad` between consecutive
+    poses (t0 included), or moves more than `max_reverse_step_m` backwards along its own heading."""
+    plans = np.asarray(plans_xyh, dtype=np.float64)
+    finite = np.all(np.isfinite(plans), axis=(1, 2))
+    plans = np.nan_to_num(plans)
+    xy0, h0 = scene.ego.history_xy_m[-1], float(scene.ego.history_heading_rad[-1])
+    rel = plans[..., :2] - xy0
+    behind = (rel @ np.array([np.cos(h0), np.sin(h0)])).min(axis=1) < -cfg.max_backward_m
+    heading = np.concatenate([np.full((len(plans), 1), h0), plans[..., 2]], axis=1)
+    turn = wrap_angle(np.diff(heading, axis=1))
+    flip = np.abs(turn).max(axis=1) > cfg.max_heading_step_rad
+    step = np.diff(np.concatenate([np.zeros((len(plans), 1, 2)), rel], axis=1), axis=1)
+    mid = heading[:, :-1] + turn / 2
+    forward = step[..., 0] * np.cos(mid) + step[..., 1] * np.sin(mid)
+    reverse = forward.min(axis=1) < -cfg.max_reverse_step_m
+    return finite & ~behind & ~flip & ~reverse
 
 
 def _finite(x) -> bool:
@@ -309,41 +440,18 @@ def _finite(x) -> bool:
 
 
 def format_score_table(result: PlanResult, top: int = 10) -> str:
-    """The candidates' sub-scores as a text table, best-ranked first."""
-    cols = [c for c in (*GATES, *WEIGHTED, "EPDMS") if c in result.sub_scores]
+    """The candidates' sub-scores as a text table, best-ranked first (implausible ones marked `!`)."""
+    cols = [c for c in METRICS if c in result.sub_scores]
     head = f"{'#':>3} {'source':<8} {'conf':>5} " + " ".join(f"{c:>5}" for c in cols) + f" {'rank':>6}"
     lines = [head, "-" * len(head)]
-    order = np.argsort(-result.ranking_scores)[:top]
+    order = np.argsort(-result.ranking_scores, kind="stable")[:top]
     for i in order:
-        mark = "*" if i == result.chosen_index else " "
+        mark = "*" if i == result.chosen_index else "!" if not result.plausible[i] else " "
         vals = " ".join(f"{result.sub_scores[c][i]:5.2f}" for c in cols)
         lines.append(f"{i:>2}{mark} {result.anchor_source[i]:<8} {result.model_scores[i]:5.2f} {vals} "
                      f"{result.ranking_scores[i]:6.3f}")
     lines.append(f"chosen #{result.chosen_index} ({result.anchor_source[result.chosen_index]}), "
-                 f"smoothed={result.smoothed}, proposals={result.proposal_source}, "
+                 f"smoothed={result.smoothed}, unsafe={result.unsafe}, proposals={result.proposal_source}, "
                  f"fallbacks={result.fallbacks or 'none'}")
     lines.append("timings ms: " + ", ".join(f"{k} {v:.2f}" for k, v in result.timings_ms.items()))
-    return "\n".join(lines)
-
-
-def stage_latency(planner: "HybridPlanner", scenes: Sequence[Scene]) -> dict[str, dict[str, float]]:
-    """Median and p95 ms of each stage of `plan()` over `scenes` (one warm-up call first)."""
-    planner.plan(scenes[0])
-    rows = []
-    for scene in scenes:
-        t = time.perf_counter()
-        res = planner.plan(scene)
-        rows.append({**res.timings_ms, "plan": (time.perf_counter() - t) * 1e3})
-    return {stage: {"median_ms": float(np.median([r[stage] for r in rows])),
-                    "p95_ms": float(np.percentile([r[stage] for r in rows], 95))} for stage in rows[0]}
-
-
-def stage_latency_report(data: str, n_scenes: int = 50, config=None) -> str:
-    """A printable table of `stage_latency` over real scenes from `data` (a CommonRoad file or folder)."""
-    from hybridplan.data.commonroad import spread_scenes
-
-    scenes = spread_scenes(data, n_scenes)
-    stats = stage_latency(HybridPlanner.from_config(config), scenes)
-    lines = [f"{'stage':<12}{'median ms':>10}{'p95 ms':>10}   ({len(scenes)} scenes, this machine)"]
-    lines += [f"{k:<12}{v['median_ms']:>10.2f}{v['p95_ms']:>10.2f}" for k, v in stats.items()]
     return "\n".join(lines)

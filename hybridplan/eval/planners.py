@@ -13,6 +13,7 @@ from typing import Callable
 
 import numpy as np
 
+from hybridplan.config import resolve_path
 from hybridplan.planner import constant_velocity_plan
 from hybridplan.scene import Scene
 
@@ -46,7 +47,6 @@ def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
 
 def _policy_planner(spec: str, checkpoint: str, opts: dict) -> NamedPlanner:
     from hybridplan.model import AnchDrivePolicy
-    from hybridplan.planner import resolve_path
 
     steps = int(opts["steps"]) if "steps" in opts else None
     policy = AnchDrivePolicy.from_checkpoint(resolve_path(opts.get("checkpoint", checkpoint)), device="cpu",
@@ -68,12 +68,10 @@ def make_planner(spec: str, planner_config: str | None = None) -> NamedPlanner:
         return NamedPlanner(spec, constant_velocity_plan)
     if name == "ego_mlp":
         from hybridplan.model.ego_mlp import EgoMLPPolicy
-        from hybridplan.planner import resolve_path
 
         mlp = EgoMLPPolicy.from_checkpoint(resolve_path(opts.get("checkpoint", "checkpoints/ego_mlp.pt")))
         return NamedPlanner(spec, mlp.plan)
     if name == "pdm_closed":
-        from hybridplan.planner import resolve_path
         from hybridplan.scoring.pdm import PDMClosedPlanner
 
         pdm = PDMClosedPlanner(resolve_path(opts.get("config", "configs/scoring.yaml")))
