@@ -29,7 +29,7 @@ def _shipped_dir(folder: str, package: str) -> Path:
     """The repository's `folder` in a checkout, else the installed resource package `package`."""
     if IN_CHECKOUT:
         return _CHECKOUT / folder
-    return Path(str(importlib.resources.files(package)))
+    return Path(importlib.resources.files(package))
 
 
 CONFIG_DIR = _shipped_dir("configs", "hybridplan._configs")

@@ -1,5 +1,6 @@
 """The examples run as they are; the CLI prints clear errors without tracebacks."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,7 +11,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _run(args, cwd=ROOT, timeout=600):
-    return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    """Run with this checkout's package first on the path (also for `examples/*.py`)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 @pytest.mark.parametrize("script, args", [
@@ -68,3 +71,43 @@ def test_train_command_reports_a_missing_config(tmp_path):
     proc = _run(["-m", "hybridplan.cli", "train", "--config", str(tmp_path / "missing.yaml"), "--data", str(tmp_path)])
     assert proc.returncode == 2
     assert "missing.yaml" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _bad_files(tmp_path):
+    (tmp_path / "solver.yaml").write_text("smoother:\n  w_reff: 1.0\n")
+    (tmp_path / "planner.yaml").write_text("model: [\n")
+    (tmp_path / "a_file").write_text("")
+
+
+USER_ERRORS = [  # (arguments, what the one line must name); {x} is the scenario, {tmp} a scratch folder
+    (["plan", "--scenario", "{x}", "--out", "{tmp}/p.png", "smoother.config={tmp}/solver.yaml"], "w_reff"),
+    (["plan", "--scenario", "{x}", "--out", "{tmp}/p.png", "ranking.gates=[NC"], "ranking.gates=[NC"),
+    (["plan", "--scenario", "{x}", "--out", "{tmp}/p.png", "ranking.gates=[XX]"], "ranking.gates"),
+    (["plan", "--scenario", "{x}", "--config", "{tmp}/planner.yaml"], "planner.yaml: invalid YAML"),
+    (["plan", "--scenario", "{x}", "--index", "-1"], "--index"),
+    (["plan", "--scenario", "{x}", "--out", "{tmp}/a_file/p.png"], "--out"),
+    (["plan", "--scenario", "{tmp}"], "is a folder"),
+    (["plot-scene", "--scenario", "{tmp}/missing.xml"], "missing.xml"),
+    (["eval", "--data", "{x}", "--split", "banana", "--out", "{tmp}/e"], "--split"),
+    (["eval", "--data", "{x}", "--planners", "banana", "--out", "{tmp}/e"], "unknown planner 'banana'"),
+    (["eval", "--data", "{x}", "--planners", "anchdrive:steps=0", "--out", "{tmp}/e"], "steps=0"),
+    (["eval", "--data", "{x}", "--planners", "human:bogus=1", "--out", "{tmp}/e"], "bogus"),
+    (["eval", "--data", "{x}", "--max-samples", "-1", "--out", "{tmp}/e"], "--max-samples"),
+    (["eval", "--data", "{x}", "--workers", "0", "--out", "{tmp}/e"], "--workers"),
+    (["eval", "--data", "{tmp}/nonexistent", "--out", "{tmp}/e"], "nonexistent: no such file or folder"),
+    (["eval", "--data", "{x}", "--out", "{tmp}/a_file"], "is a file"),
+    (["bench", "--scenes", "0"], "--scenes"),
+    (["banana"], "banana"),
+]
+
+
+@pytest.mark.parametrize("args, names", USER_ERRORS, ids=[" ".join(a[:3]) + f" {n}" for a, n in USER_ERRORS])
+def test_user_errors_are_one_line_with_status_2(args, names, tmp_path, data_dir, capsys):
+    from hybridplan.cli import main
+
+    _bad_files(tmp_path)
+    argv = [a.format(x=data_dir / "USA_US101-10_1_T-1.xml", tmp=tmp_path) for a in args]
+    rc = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "error" in err[0] and names in err[0] and "Traceback" not in err[0]

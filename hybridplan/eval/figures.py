@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridplan.data.cache import SampleRow, SceneCache
+from hybridplan.data.cache import SceneCache
+from hybridplan.eval.subsets import sample_id
 
 
 def pick_samples(per_sample: list[dict], n: int, planner: str = "hybrid") -> list[str]:
@@ -28,12 +29,13 @@ def save_eval_figures(cache: SceneCache, per_sample: list[dict], n: int, out: Pa
 
     planner = HybridPlanner.from_config(planner_config)
     epdms = {r["sample"]: r["EPDMS"] for r in per_sample if r["planner"] == "hybrid"}
+    rows = {sample_id(r): r for r in cache.rows}
     paths = []
     for k, sample in enumerate(pick_samples(per_sample, n)):
-        stem, ego, t0 = sample.rsplit(":", 2)
-        scene = cache.scene(SampleRow(stem, "", int(ego), int(t0), ""))
+        row = rows[sample]
+        scene = cache.scene(row)
         result = planner.plan(scene)
-        tag = f"{k:02d}_{stem}_{ego}_{t0}"
+        tag = f"{k:02d}_{row.stem}_{row.ego_id}_{row.t0_step}"
         if sample in epdms:
             tag += f"_epdms{epdms[sample]:.2f}"
         paths.append(save_plan_figure(scene, result, out / f"{tag}.png", planner.static_anchors_xyh))

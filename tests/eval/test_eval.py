@@ -17,11 +17,8 @@ PLANNERS = "human,constant_velocity,pdm_closed,hybrid"
 
 
 @pytest.fixture(scope="module")
-def three_files(tmp_path_factory, data_dir):
-    src = tmp_path_factory.mktemp("xml")
-    for name in FILES:
-        (src / name).symlink_to(data_dir / name)
-    return src
+def three_files(xml_folder):
+    return xml_folder(FILES)
 
 
 def _eval(src: Path, out: Path, *extra: str) -> dict:
