@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test train bench clean
+.PHONY: venv demo test train bench fuzz wheel clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,15 @@ train: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+
+# 2,500 seeded fuzzed scenes through plan(): crashes, NaN and unflagged implausible plans must be 0
+fuzz: $(STAMP)
+	$(PY) scripts/fuzz.py --scenes 2500
+
+# A wheel with the shipped configs and checkpoints inside (no download: build deps from .venv)
+wheel: $(STAMP)
+	rm -rf build  # setuptools would ship stale modules left in build/lib
+	$(PY) -m pip wheel . --no-deps --no-build-isolation -w dist
 
 clean:
 	rm -rf $(VENV)

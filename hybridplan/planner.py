@@ -64,7 +64,7 @@ class PlausibilityStage(StrictModel):
     max_heading_step_rad: float = Field(1.5, gt=0)
     """A heading change larger than this between consecutive poses (0.5 s apart, t0 included): a flip."""
     max_reverse_step_m: float = Field(0.5, gt=0)
-    """A step between consecutive poses moving more than this backwards along the pose's own heading."""
+    """A step between consecutive poses moving more than this backwards along the heading at either end."""
 
 
 class ScorerStage(StrictModel):
@@ -418,7 +418,8 @@ def brake_in_lane_plan(scene: Scene, decel_mps2: float) -> np.ndarray:
 def plausible_plans(plans_xyh: np.ndarray, scene: Scene, cfg: PlausibilityStage) -> np.ndarray:
     """(M,) False where a plan (M, 8, 3) is non-finite, reaches more than `max_backward_m` behind the
     t0 pose along the t0 heading, turns by more than `max_heading_step_rad` between consecutive
-    poses (t0 included), or moves more than `max_reverse_step_m` backwards along its own heading."""
+    poses (t0 included), or moves more than `max_reverse_step_m` backwards along its own heading (at
+    either end of a 0.5 s step)."""
     plans = np.asarray(plans_xyh, dtype=np.float64)
     finite = np.all(np.isfinite(plans), axis=(1, 2))
     plans = np.nan_to_num(plans)
@@ -428,10 +429,10 @@ def plausible_plans(plans_xyh: np.ndarray, scene: Scene, cfg: PlausibilityStage)
     heading = np.concatenate([np.full((len(plans), 1), h0), plans[..., 2]], axis=1)
     turn = wrap_angle(np.diff(heading, axis=1))
     flip = np.abs(turn).max(axis=1) > cfg.max_heading_step_rad
-    step = np.diff(np.concatenate([np.zeros((len(plans), 1, 2)), rel], axis=1), axis=1)
-    mid = heading[:, :-1] + turn / 2
-    forward = step[..., 0] * np.cos(mid) + step[..., 1] * np.sin(mid)
-    reverse = forward.min(axis=1) < -cfg.max_reverse_step_m
+    step = np.diff(np.concatenate([np.zeros((len(plans), 1, 2)), rel], axis=1), axis=1)[:, :, None]
+    ends = np.stack([heading[:, :-1], heading[:, 1:]], axis=-1)          # the heading at each end of a step
+    forward = step[..., 0] * np.cos(ends) + step[..., 1] * np.sin(ends)
+    reverse = forward.min(axis=(1, 2)) < -cfg.max_reverse_step_m
     return finite & ~behind & ~flip & ~reverse
 
 
