@@ -252,9 +252,6 @@ class HybridPlanner:
 
         # 2. plausibility: nothing that drives backwards or flips its heading may win
         plausible = plausible_plans(pool.plans_xyh, scene, self.config.plausibility)
-        if not plausible.all():
-            fallbacks.append(f"implausible_candidates: {int((~plausible).sum())} of {len(plausible)} drive backwards "
-                             "or flip heading; ranked last")
 
         # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
         t = time.perf_counter()
@@ -265,8 +262,12 @@ class HybridPlanner:
         if unsafe:
             ranking = self.least_bad_score(sub, pool.confidence)
             fallbacks.append("all_candidates_unsafe: least bad candidate taken")
+        top = int(np.argmax(ranking))
         ranking = np.where(plausible, ranking, IMPLAUSIBLE_RANK)
         best = int(np.argmax(ranking))
+        if not plausible[top]:
+            fallbacks.append(f"implausible_winner_dropped: #{top} ({pool.labels[top]}) drives backwards or flips "
+                             f"heading; #{best} ({pool.labels[best]}) taken")
         raw = np.asarray(pool.plans_xyh[best], dtype=np.float64)
 
         # 4. smoothing, kept only if the smoothed plan is still plausible

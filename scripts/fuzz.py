@@ -8,9 +8,10 @@ crowds, noisy headings, NaN/inf fields, previous plans of every kind. A scene th
 reject (`SceneValidationError`) counts as rejected, not planned. Counted: crashes (any other
 exception), plans of a wrong shape or with NaN, and implausible plans without a flag: the output
 ends more than 1 m behind the start along the t0 heading, turns more than 90 deg between poses
-0.5 s apart, or moves backwards against its own heading, with neither `unsafe` nor a fallback
-saying so. The check is written apart from the planner's own plausibility gate on purpose.
-Prints a summary and, as its last line, one JSON object. Stops at `--scenes` or `--seconds`.
+0.5 s apart, or moves backwards against its own heading, with neither `unsafe` set nor an
+`implausible…` fallback saying so. The check is written apart from the planner's own plausibility
+gate on purpose. Prints a summary and, as its last line, one JSON object. Stops at `--scenes` or
+`--seconds`.
 """
 
 from __future__ import annotations
@@ -215,7 +216,7 @@ def run(n_scenes: int, seed: int = SEED, seconds: float = 900.0, data: Path | No
             examples.append(f"nan {tag}")
             continue
         last[name] = plan
-        flagged = result.unsafe or bool(result.fallbacks)
+        flagged = result.unsafe or any(f.startswith("implausible") for f in result.fallbacks)
         if implausible(plan, scene):
             counts["implausible_flagged" if flagged else "implausible_unflagged"] += 1
             note = "flagged " + ",".join(sorted({f.split(":")[0] for f in result.fallbacks})) if flagged else "UNFLAGGED"

@@ -17,8 +17,8 @@ def fuzz():
 
 
 def test_fuzz_slice_finds_no_crash_nan_or_unflagged_implausible_plan(fuzz, data_dir):
-    out = fuzz.run(n_scenes=30, seed=fuzz.SEED, seconds=1e9, data=data_dir, n_real=2)
-    assert out["scenes"] == 30 and out["planned"] >= 15 and out["rejected_by_scene_types"] > 0
+    out = fuzz.run(n_scenes=60, seed=fuzz.SEED, seconds=1e9, data=data_dir, n_real=4)
+    assert out["scenes"] == 60 and out["planned"] >= 30 and out["rejected_by_scene_types"] > 0
     assert out["crashes"] == 0 and out["nan_or_bad_shape"] == 0 and out["implausible_unflagged"] == 0, out["examples"]
     assert set(out["perturbations"]) >= {"shift_map", "reverse_lanes", "empty_map", "huge_speed"}
 

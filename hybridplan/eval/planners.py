@@ -110,8 +110,9 @@ def _hybrid_planner(spec: str, opts: dict, planner_config: str | None) -> NamedP
             planner.smoother.reset()
 
     def plan(scene: Scene, previous_xyh: np.ndarray | None = None) -> np.ndarray:
+        last.clear()
         result = planner.plan(scene, previous_xyh)
-        last[:] = [f.split(":")[0] for f in result.fallbacks]
+        last.extend(f.split(":")[0] for f in result.fallbacks)
         return result.trajectory_xyh
 
     return NamedPlanner(spec, plan, reset=reset, uses_previous=planner.config.ranking.use_previous_plan,

@@ -135,6 +135,17 @@ def test_plain_xml_folder_is_one_split_with_family_rows(muc_xml, tmp_path, capsy
     assert json.loads((out_dir / "run.json").read_text())["status"] == "complete"
 
 
+def test_results_count_the_fallbacks_of_each_planner():
+    from hybridplan.eval.runner import aggregate
+
+    from hybridplan.planner import METRICS
+
+    rows = [{"sample": str(k), "planner": "hybrid", **dict.fromkeys(METRICS, 1.0), "latency_ms": 1.0, "error": "",
+             "fallbacks": tags} for k, tags in enumerate(["", "model_failed;smoother_failed", "model_failed"])]
+    got = aggregate(rows, ["hybrid"])["planners"]["hybrid"]
+    assert got["fallbacks"] == {"model_failed": 2, "smoother_failed": 1} and got["samples"] == 3
+
+
 # ---------------------------------------------------------------- issue #15: output folder, model, signals
 @pytest.mark.parametrize("make_out", [lambda tmp: tmp / "a_file", lambda tmp: tmp / "a_file" / "below"])
 def test_bad_output_folder_fails_before_any_work(make_out, muc_xml, tmp_path, capsys):

@@ -8,7 +8,7 @@ import pytest
 from hybridplan import HybridPlanner
 from hybridplan.config import ConfigError
 from hybridplan.data import synthetic
-from hybridplan.planner import PlausibilityStage, brake_in_lane_plan, plausible_plans
+from hybridplan.planner import IMPLAUSIBLE_RANK, PlausibilityStage, brake_in_lane_plan, plausible_plans
 from hybridplan.scene import FUTURE_TIMES_S
 
 
@@ -71,20 +71,26 @@ def test_a_reversing_plan_never_wins(which, request):
     assert pdm.any() and not result.plausible[pdm].any()          # every PDM proposal turns round
     assert result.plausible[result.chosen_index]
     assert result.ranking_scores[~result.plausible].max() < result.ranking_scores[result.plausible].min()
+    assert np.all(result.ranking_scores[pdm] == IMPLAUSIBLE_RANK)
     plan = result.trajectory_xyh
     assert plan[-1, 0] > 5.0 and np.all(np.diff(plan[:, 0]) > -0.5) and np.abs(plan[:, 2]).max() < 0.5
-    assert any(f.startswith("implausible_candidates") for f in result.fallbacks)
 
 
-def test_only_implausible_proposals_leave_the_brake_candidate(monkeypatch):
-    planner = HybridPlanner.from_config(overrides=["model.enabled=false", "smoother.enabled=false"])
+@pytest.mark.parametrize("scorer", ["true", "false"])
+def test_only_implausible_proposals_leave_the_brake_candidate(scorer, monkeypatch):
+    planner = HybridPlanner.from_config(overrides=["model.enabled=false", "smoother.enabled=false",
+                                                   f"scorer.enabled={scorer}"])
     backwards = np.stack([np.column_stack([-2.0 * FUTURE_TIMES_S * k, np.zeros(8), np.full(8, np.pi)])
                           for k in (1, 2, 3)])
     monkeypatch.setattr(planner, "_fallback_proposals", lambda scene, fallbacks: (backwards, "pdm_closed"))
     scene = synthetic.straight_road(speed_mps=8.0)
     result = planner.plan(scene)
-    assert result.anchor_source[result.chosen_index] == "brake"
+    assert result.plausible.tolist() == [False, False, False, True]
+    assert result.chosen_index == 3 and result.anchor_source[3] == "brake"
     np.testing.assert_allclose(result.trajectory_xyh, brake_in_lane_plan(scene, 3.0))
+    if scorer == "false":  # ranked by confidence alone: all 0, the first (backwards) candidate would win
+        assert "implausible_winner_dropped: #0 (pdm_closed) drives backwards or flips heading; #3 (brake) taken" \
+            in result.fallbacks
 
 
 @pytest.mark.parametrize("override, key", [
