@@ -27,15 +27,17 @@ FAMILY_PREFIXES = (("USA_US101", "ngsim_highway"), ("USA_Lanker", "ngsim_urban")
 FAMILIES = ("ngsim_highway", "ngsim_urban", "sumo", "sind", "other")
 
 
-def family_of(row: SampleRow) -> str:
-    """The scenario family of a sample: the cache's `family` column where it has one, else from the map
-    name prefix (USA_US101 → ngsim_highway; USA_Lanker, USA_Peach → ngsim_urban; CHN_Sha, DEU_Muc →
-    sumo; CHN_SIND → sind; else other)."""
-    family = getattr(row, "family", "")
-    if family:
-        return family
+def family_of(row) -> str:
+    """The scenario family of a sample row: the cache's `family` column where it has one, else
+    `family_from_map_name(row.map_name)`."""
+    return getattr(row, "family", "") or family_from_map_name(row.map_name)
+
+
+def family_from_map_name(map_name: str) -> str:
+    """USA_US101 → ngsim_highway; USA_Lanker, USA_Peach → ngsim_urban; CHN_Sha, DEU_Muc → sumo;
+    CHN_SIND → sind; else other."""
     for prefix, name in FAMILY_PREFIXES:
-        if row.map_name.startswith(prefix):
+        if map_name.startswith(prefix):
             return name
     return "other"
 

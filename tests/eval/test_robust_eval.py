@@ -11,12 +11,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from hybridplan.cli import main
-from hybridplan.data.cache import SampleRow, SceneCache, build_cache
-from hybridplan.eval.subsets import family_of, hard_subset, is_hard, parse_split, select_hard
+from hybridplan.data.cache import SceneCache, build_cache
+from hybridplan.eval.subsets import family_from_map_name, family_of, hard_subset, is_hard, parse_split, select_hard
 
 ROOT = Path(__file__).resolve().parents[2]
 MUC = ["DEU_Muc-7_1_T-1.xml", "DEU_Muc-11_1_T-1.xml", "DEU_Muc-17_1_T-1.xml"]
@@ -69,7 +70,12 @@ def test_hard_rule_known_answers():
     ("ZAM_Over-1", "other"),
 ])
 def test_family_from_the_map_name(map_name, family):
-    assert family_of(SampleRow(stem="x", map_name=map_name, ego_id=1, t0_step=5, split="test")) == family
+    assert family_from_map_name(map_name) == family
+    assert family_of(SimpleNamespace(map_name=map_name)) == family               # a cache without the column
+
+
+def test_the_cache_family_column_wins():
+    assert family_of(SimpleNamespace(map_name="USA_US101-22", family="sind")) == "sind"
 
 
 def test_split_names():
