@@ -219,7 +219,8 @@ def run(n_scenes: int, seed: int = SEED, seconds: float = 900.0, data: Path | No
         flagged = result.unsafe or any(f.startswith("implausible") for f in result.fallbacks)
         if implausible(plan, scene):
             counts["implausible_flagged" if flagged else "implausible_unflagged"] += 1
-            note = "flagged " + ",".join(sorted({f.split(":")[0] for f in result.fallbacks})) if flagged else "UNFLAGGED"
+            tags = ",".join(sorted({f.split(":")[0] for f in result.fallbacks}))
+            note = f"flagged {tags}" if flagged else "UNFLAGGED"
             examples.append(f"implausible ({note}) {tag} {result.anchor_source[result.chosen_index]} "
                             f"smoothed={result.smoothed}: {np.round(plan, 1).tolist()}"[:400])
         counts["unsafe"] += result.unsafe

@@ -272,7 +272,8 @@ def markdown_table(results: dict, title: str = "Method", labels: dict[str, str] 
     head = f"| {title} | " + " | ".join(METRICS) + " | samples | latency ms |"
     lines = [head, "|" + "---|" * (len(METRICS) + 3)]
     for name, res in results["planners"].items():
-        lines.append(f"| {labels.get(name, name)} | {_cells(res['metrics'])} | {res['samples']} | {res['latency_ms']} |")
+        cells = f"{_cells(res['metrics'])} | {res['samples']} | {res['latency_ms']}"
+        lines.append(f"| {labels.get(name, name)} | {cells} |")
     return "\n".join(lines)
 
 
