@@ -69,12 +69,23 @@ class LaneIndex:
             out[p].append(self.lanes[g].id)
         return out
 
-    def best_lane(self, xy: np.ndarray, heading_rad: float) -> int | None:
-        """The lane containing `xy` whose direction best matches `heading_rad`."""
-        candidates = self.lanes_at(np.asarray(xy)[None])[0]
-        if not candidates:
-            return None
-        return min(candidates, key=lambda lid: abs(_lane_heading_near(self.by_id[lid], xy) - heading_rad))
+    def best_lane(self, xy: np.ndarray, heading_rad: float, max_heading_diff_rad: float = np.pi / 2,
+                  search_m: float = 2.0) -> int | None:
+        """The lane at `xy` whose direction best matches `heading_rad`: among the lanes containing it,
+        else among those within `search_m`; a lane more than `max_heading_diff_rad` off the heading
+        (one running the other way) is never taken, so None when no lane is aligned."""
+        xy = np.asarray(xy, dtype=np.float64)
+        for candidates in (self.lanes_at(xy[None])[0], self._lanes_near(xy, search_m)):
+            diffs = {lid: abs(float(wrap_angle(_lane_heading_near(self.by_id[lid], xy) - heading_rad)))
+                     for lid in candidates}
+            aligned = [lid for lid, d in diffs.items() if d <= max_heading_diff_rad]
+            if aligned:
+                return min(aligned, key=diffs.__getitem__)
+        return None
+
+    def _lanes_near(self, xy: np.ndarray, radius_m: float) -> list[int]:
+        hits = self.tree.query(shapely.points(xy), predicate="dwithin", distance=radius_m)
+        return [self.lanes[g].id for g in np.atleast_1d(hits)]
 
 
 def _lane_heading_near(lane: Lane, xy: np.ndarray) -> float:

@@ -54,3 +54,23 @@ def test_a_clean_trace_is_unchanged():
     trace = trace_lanes(LaneIndex(lanes.values()), xy, np.zeros(51))
     assert trace.lane_ids == [1, 10, 2]
     assert through_intersections(lanes, trace, xy, inside) == trace
+
+
+def test_route_never_starts_on_a_lane_running_against_the_ego():
+    """Issue #15: with the map shifted so the ego stands in the oncoming lane, the route starts on the
+    aligned lane beside it, never on the one that runs the other way."""
+    from hybridplan.data.synthetic import lane_from_center, straight
+    from hybridplan.lanegraph import LaneIndex, route_from_command
+    from hybridplan.scene import Command
+
+    forward = lane_from_center(1, straight(-50.0, 50.0, 0.0))
+    backward = lane_from_center(2, straight(50.0, -50.0, 3.5))
+    index = LaneIndex([forward, backward])
+    assert index.best_lane(np.array([0.0, 3.5]), 0.0) == 1, "the aligned lane within reach"
+    assert index.best_lane(np.array([0.0, 3.5]), np.pi) == 2
+    assert index.best_lane(np.array([0.0, 9.0]), 0.0) is None, "nothing aligned nearby: no route"
+    assert index.best_lane(np.array([0.0, 0.0]), 2 * np.pi - 0.1) == 1, "heading differences are wrapped"
+    route = route_from_command(index.by_id, index, np.array([0.0, 3.5]), 0.0, Command.STRAIGHT, 50.0)
+    assert route.lane_ids[0] == 1
+    only_back = LaneIndex([backward])
+    assert route_from_command(only_back.by_id, only_back, np.array([0.0, 3.5]), 0.0, Command.STRAIGHT, 50.0) is None

@@ -62,16 +62,18 @@ def test_brake_candidate_is_always_in_the_pool(planner):
 
 @pytest.mark.parametrize("which", ["rule_planner", "planner"])
 def test_a_reversing_plan_never_wins(which, request):
-    """The issue's scene: the map shifted 3 m so the nearest lane runs against the ego; the PDM
-    proposals follow it backwards and pass every rank-mode gate."""
+    """The issue's scene: the map shifted 3 m so the ego stands in the lane that runs against it. The
+    route now starts on the aligned lane beside it (`LaneIndex.best_lane`), so the PDM proposals drive
+    forward; whatever the pool, every implausible candidate ranks below every plausible one."""
     p = request.getfixturevalue(which)
     scene = shifted_map(synthetic.oncoming_lane(), -3.0).observation()
     result = p.plan(scene)
     pdm = np.array(result.anchor_source) == "pdm_closed"
-    assert pdm.any() and not result.plausible[pdm].any()          # every PDM proposal turns round
+    assert pdm.any() and result.plausible[pdm].all(), "the proposals follow the aligned lane"
     assert result.plausible[result.chosen_index]
-    assert result.ranking_scores[~result.plausible].max() < result.ranking_scores[result.plausible].min()
-    assert np.all(result.ranking_scores[pdm] == IMPLAUSIBLE_RANK)
+    if (~result.plausible).any():
+        assert result.ranking_scores[~result.plausible].max() < result.ranking_scores[result.plausible].min()
+        assert np.all(result.ranking_scores[~result.plausible] == IMPLAUSIBLE_RANK)
     plan = result.trajectory_xyh
     assert plan[-1, 0] > 5.0 and np.all(np.diff(plan[:, 0]) > -0.5) and np.abs(plan[:, 2]).max() < 0.5
 
