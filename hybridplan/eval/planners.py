@@ -49,7 +49,8 @@ class NamedPlanner:
 
 
 OPTIONS = {"human": (), "constant_velocity": (), "ego_mlp": ("checkpoint",), "pdm_closed": ("config",),
-           "static_anchors": ("steps", "checkpoint"), "anchdrive": ("steps", "checkpoint"),
+           "static_anchors": ("steps", "checkpoint", "t", "selection", "imitation_weight"),
+           "anchdrive": ("steps", "checkpoint", "t", "selection", "imitation_weight"),
            "hybrid": ("steps", "checkpoint", "config")}
 """The options each planner takes (`hybrid` also takes any dotted planner-config key)."""
 PLANNER_NAMES = tuple(OPTIONS)
@@ -82,12 +83,19 @@ def _policy_planner(spec: str, checkpoint: str, opts: dict) -> NamedPlanner:
     from hybridplan.model import AnchDrivePolicy
 
     steps = int(opts["steps"]) if "steps" in opts else None
-    policy = AnchDrivePolicy.from_checkpoint(resolve_path(opts.get("checkpoint", checkpoint)), device="cpu",
-                                             denoising_steps=steps, seed=0)
+    selection = {k: opts[k] for k in ("selection", "imitation_weight") if k in opts}
+    if "selection" in selection:
+        selection["rule"] = selection.pop("selection")
+    try:
+        policy = AnchDrivePolicy.from_checkpoint(resolve_path(opts.get("checkpoint", checkpoint)), device="cpu",
+                                                 denoising_steps=steps, seed=0,
+                                                 inference_t=int(opts["t"]) if "t" in opts else None,
+                                                 selection=selection or None)
+    except (ValueError, ConfigError) as exc:
+        raise PlannerSpecError(f"planner {spec!r}: {exc}") from None
 
     def plan(scene: Scene) -> np.ndarray:
-        props = policy.propose(scene)
-        return props.trajectories_xyh[int(np.argmax(props.scores))]
+        return policy.propose(scene).best_xyh
 
     return NamedPlanner(spec, plan)
 

@@ -292,6 +292,22 @@ HEAD_ABLATION = (("none", "checkpoints/static_anchors.pt"), ("+BEV", "checkpoint
                  ("+map", "checkpoints/ablation/heads_bev_objects_map.pt"), ("+command", "checkpoints/anchdrive.pt"))
 
 
+def split_planner_list(text: str) -> list[str]:
+    """`"a,b:x=1,y=2,c"` → `["a", "b:x=1,y=2", "c"]`: a comma starts a new planner only where a known
+    planner name follows, so a planner may carry several options."""
+    from hybridplan.eval.planners import PLANNER_NAMES
+
+    specs: list[str] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if specs and part.partition(":")[0].strip() not in PLANNER_NAMES:
+            specs[-1] += "," + part
+        else:
+            specs.append(part)
+    return specs
+
+
 def planners_for(args: Namespace) -> tuple[list[str], dict[str, str], str]:
     """Planner specs, display labels and the table's first column title for the chosen table."""
     if args.ablation == "heads":
@@ -300,7 +316,7 @@ def planners_for(args: Namespace) -> tuple[list[str], dict[str, str], str]:
     if args.ablation == "steps":
         specs = [f"anchdrive:steps={k}" for k in range(1, 6)]
         return specs, {s: s.split("=")[1] for s in specs}, "Steps"
-    specs = [p.strip() for p in args.planners.split(",") if p.strip()]
+    specs = split_planner_list(args.planners)
     if not specs:
         raise EvalError("--planners: no planner named")
     return specs, {}, "Method"

@@ -136,8 +136,9 @@ def forecast_loss(forecast: Forecast, agent_boxes: torch.Tensor, objects_mask: t
 class SubScoreHead(nn.Module):
     """Per candidate: sigmoid logits of NC, DAC, DDC, TLC, EP, TTC, LK, HC.
 
-    The query embeds the candidate's points; it reads the BEV under those points, the map and the
-    ego status, and a pooled embedding of its time-aligned distances to every agent's forecast
+    The query embeds the candidate's points; it reads the BEV under those points, the map channels
+    of the raster at full resolution under the ego box's corners (map probes: what DAC and TLC
+    judge), the map tokens and the ego status, and a pooled embedding of its time-aligned distances to every agent's forecast
     (the most likely mode and the nearest mode at each pose time), with the agents' size and type.
     """
 
@@ -147,6 +148,7 @@ class SubScoreHead(nn.Module):
         super().__init__()
         self.query = mlp([8 * 2 * 2 * 8, d, d])
         self.bev_proj = nn.Linear(8 * d, d)
+        self.probe = mlp([8 * 5 * 6, d, d])
         self.bev_norm = nn.LayerNorm(d)
         self.pair = mlp([self.PAIR_DIM, d, d])
         self.pair_norm = nn.LayerNorm(d)
@@ -155,13 +157,14 @@ class SubScoreHead(nn.Module):
         self.ffn = FeedForward(d, ffn_mult, dropout)
         self.out = mlp([d, d, len(SUBSCORE_NAMES)])
 
-    def forward(self, cand_xy: torch.Tensor, bev_samples: torch.Tensor, forecast_xy: torch.Tensor,
-                forecast_probs: torch.Tensor, objects: torch.Tensor, objects_mask: torch.Tensor, map_tokens, map_pad,
-                ego_tokens) -> torch.Tensor:
-        """cand_xy (B, C, 8, 2); bev_samples (B, C, 8·d); forecast_xy (B, N, K, 8, 2) and probs (B, N, K)."""
+    def forward(self, cand_xy: torch.Tensor, bev_samples: torch.Tensor, probes: torch.Tensor,
+                forecast_xy: torch.Tensor, forecast_probs: torch.Tensor, objects: torch.Tensor, objects_mask: torch.Tensor,
+                map_tokens, map_pad, ego_tokens) -> torch.Tensor:
+        """cand_xy (B, C, 8, 2); bev_samples (B, C, 8·d); probes (B, C, 8·5·6): the map channels under the ego
+        box's corners and centre at each pose; forecast_xy (B, N, K, 8, 2) and probs (B, N, K)."""
         scale = cand_xy.new_tensor(POINT_SCALE_M)
         q = self.query(sine_embed(cand_xy / scale).flatten(-2))
-        q = self.bev_norm(q + self.bev_proj(bev_samples))
+        q = self.bev_norm(q + self.bev_proj(bev_samples) + self.probe(probes))
         q = self.pair_norm(q + self._agents(cand_xy, forecast_xy, forecast_probs, objects, objects_mask))
         q = self.map_attn(q, map_tokens, key_padding_mask=map_pad)
         q = self.ego_attn(q, ego_tokens)

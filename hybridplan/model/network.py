@@ -30,6 +30,8 @@ from hybridplan.model.layers import CrossAttention, FeedForward, sine_embed, tim
 
 POSES = 8
 EGO_SPEED_INDEX = 15
+PROBE_CHANNELS = ("drivable", "centerline", "lane_boundary", "road_edge", "stop_line_light")
+"""Raster channels read at full resolution under trajectory points and the ego box's corners (map probes)."""
 """Index of the t0 speed (/ 10 m/s) in the ego status vector (`features.ego_vector`)."""
 
 
@@ -50,6 +52,8 @@ class Context:
     speed_mps: torch.Tensor     # (B,) ego speed at t0
     object_features: torch.Tensor  # (B, No, OBJECT_DIM) the raw object features
     objects_mask: torch.Tensor  # (B, No) True where a slot holds an object
+    probe_map: torch.Tensor     # (B, 5, H, W) raster map channels in [0, 1] (`PROBE_CHANNELS`), full resolution
+    ego_size_m: torch.Tensor    # (B, 2) ego length, width
     forecast: Forecast | None
 
 
@@ -107,6 +111,7 @@ class DecoderLayer(nn.Module):
     def __init__(self, d: int, num_heads: int, ffn_mult: int, dropout: float):
         super().__init__()
         self.bev_proj = nn.Linear(POSES * d, d)
+        self.probe_proj = nn.Linear(POSES * (len(PROBE_CHANNELS) + 1), d)
         self.bev_norm = nn.LayerNorm(d)
         self.self_attn = CrossAttention(d, num_heads, dropout)
         self.obj_attn = CrossAttention(d, num_heads, dropout)
@@ -117,9 +122,9 @@ class DecoderLayer(nn.Module):
         self.offset = mlp([d, d, COEFFS * 2], zero_last=True)
         self.score = mlp([d, d, 1])
 
-    def forward(self, q, bev_samples, ctx: Context, t_emb):
+    def forward(self, q, bev_samples, probes, ctx: Context, t_emb):
         b, m, _ = q.shape
-        q = self.bev_norm(q + self.bev_proj(bev_samples))
+        q = self.bev_norm(q + self.bev_proj(bev_samples) + self.probe_proj(probes))
         q = self.self_attn(q, q)
         q = self.obj_attn(q, ctx.objects, key_padding_mask=ctx.objects_pad)
         q = self.map_attn(q, ctx.map, key_padding_mask=ctx.map_pad)
@@ -174,6 +179,10 @@ class AnchDriveNet(nn.Module):
             if config.subscores.enabled else None
         self.register_buffer("source_ids", torch.tensor([0] * k + list(range(1, 1 + len(self.heads)))),
                              persistent=False)
+        from hybridplan.model.features import RASTER_CHANNELS
+
+        self.register_buffer("probe_index", torch.tensor([RASTER_CHANNELS.index(c) for c in PROBE_CHANNELS]),
+                             persistent=False)
 
     @property
     def anchor_sources(self) -> tuple[str, ...]:
@@ -198,9 +207,11 @@ class AnchDriveNet(nn.Module):
         ego = self.ego(batch["ego"])
         cmd = self.command(batch["command"])
         speed = (batch["ego"][:, EGO_SPEED_INDEX] * 10.0).clamp(min=0.0)
+        probe = batch["raster"][:, self.probe_index].float() * (1.0 / 255.0)
+        size = torch.stack([batch["ego"][:, 20] * 5.0, batch["ego"][:, 21] * 2.0], dim=-1)
         return Context(bev_map, bev_tokens, objects, objects_pad, map_tokens, map_pad,
                        torch.stack([cmd, null[:, 2]], dim=1), torch.stack([ego, cmd], dim=1), ego, speed,
-                       batch["objects"], batch["objects_mask"], forecast)
+                       batch["objects"], batch["objects_mask"], probe, size, forecast)
 
     # ------------------------------------------------------------------ trajectories
     def points(self, coeffs_n: torch.Tensor, ctx: Context) -> torch.Tensor:
@@ -221,6 +232,17 @@ class AnchDriveNet(nn.Module):
         dyn = self.dynamic(ctx)
         return torch.cat([static, dyn], dim=1), dyn
 
+    def probe(self, ctx: Context, xy_m: torch.Tensor) -> torch.Tensor:
+        """Map channels at full raster resolution under points (B, M, P, 2) → (B, M, P, 6): the five
+        `PROBE_CHANNELS` in [0, 1] and a flag for points inside the raster (outside, the map is unknown)."""
+        b, m, p = xy_m.shape[:3]
+        gx = 2 * (xy_m[..., 0] - self.bev_x_min_m) / self.bev_extent_m - 1
+        gy = 2 * (self.bev_y_max_m - xy_m[..., 1]) / self.bev_extent_m - 1
+        grid = torch.stack([gx, gy], dim=-1).view(b, m * p, 1, 2)
+        vals = F.grid_sample(ctx.probe_map, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        inside = ((gx.abs() <= 1) & (gy.abs() <= 1)).float()[..., None]
+        return torch.cat([vals[..., 0].transpose(1, 2).reshape(b, m, p, -1), inside], dim=-1)
+
     def _bev_samples(self, ctx: Context, xy_m: torch.Tensor) -> torch.Tensor:
         """BEV features bilinearly sampled at points (B, M, 8, 2) → (B, M, 8·d)."""
         gx = 2 * (xy_m[..., 0] - self.bev_x_min_m) / self.bev_extent_m - 1
@@ -240,7 +262,7 @@ class AnchDriveNet(nn.Module):
         t_emb = self.time(timestep_embed(t, q.shape[-1]))
         outs = []
         for layer in self.layers:
-            q, delta, logit = layer(q, self._bev_samples(ctx, xy), ctx, t_emb)
+            q, delta, logit = layer(q, self._bev_samples(ctx, xy), self.probe(ctx, xy).flatten(-2), ctx, t_emb)
             new = cur + delta
             outs.append(LayerOutput(new, logit))
             cur = new.detach()
@@ -253,7 +275,9 @@ class AnchDriveNet(nn.Module):
             fxy, probs = ctx.forecast.xy_m.detach(), ctx.forecast.probs.detach()
         else:
             fxy, probs = self._constant_velocity_agents(ctx)
-        return self.subscore_head(cand_xy, self._bev_samples(ctx, cand_xy), fxy, probs, ctx.object_features,
+        corners = box_probe_points(cand_xy, ctx.ego_size_m)                              # (B, C, 8, 5, 2)
+        probes = self.probe(ctx, corners.flatten(2, 3)).flatten(-2)
+        return self.subscore_head(cand_xy, self._bev_samples(ctx, cand_xy), probes, fxy, probs, ctx.object_features,
                                   ctx.objects_mask, ctx.map, ctx.map_pad, ctx.ego_tokens)
 
     def _constant_velocity_agents(self, ctx: Context):
@@ -341,6 +365,26 @@ class AnchDriveNet(nn.Module):
         if sel.rule == "imitation" or subscores is None:
             return scores
         return sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
+
+
+def box_probe_points(xy_m: torch.Tensor, size_m: torch.Tensor) -> torch.Tensor:
+    """The 4 corners and the centre of the ego box (B, C, 8, 5, 2) at each pose of candidates (B, C, 8, 2),
+    heading along the step that ends at the pose (the origin prepended; held below 0.2 m)."""
+    prev = torch.cat([torch.zeros_like(xy_m[..., :1, :]), xy_m[..., :-1, :]], dim=-2)
+    step = xy_m - prev
+    raw = torch.atan2(step[..., 1], step[..., 0])
+    moving = step.norm(dim=-1) >= 0.2
+    idx = torch.where(moving, torch.arange(POSES, device=xy_m.device), torch.full_like(raw, -1, dtype=torch.long))
+    last = idx.cummax(dim=-1).values
+    heading = torch.where(last >= 0, raw.gather(-1, last.clamp(min=0)), torch.zeros_like(raw))
+    c, s = heading.cos()[..., None], heading.sin()[..., None]
+    half_l = size_m[:, None, None, 0:1] / 2
+    half_w = size_m[:, None, None, 1:2] / 2
+    lon = torch.tensor([1.0, 1.0, -1.0, -1.0, 0.0], device=xy_m.device) * half_l
+    lat = torch.tensor([1.0, -1.0, -1.0, 1.0, 0.0], device=xy_m.device) * half_w
+    x = xy_m[..., 0:1] + lon * c - lat * s
+    y = xy_m[..., 1:2] + lon * s + lat * c
+    return torch.stack([x, y], dim=-1)
 
 
 def _draw_candidates(batch: dict[str, torch.Tensor], n: int):

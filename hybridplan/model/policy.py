@@ -13,7 +13,7 @@ from hybridplan.config import ConfigError, load_config, to_dict
 from hybridplan.model.basis import COEFFS, POSE_TIMES_S, TrajectoryBasis, basis_at
 from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_state
 from hybridplan.model.command import CommandProvider, SceneCommandProvider
-from hybridplan.model.config import ModelConfig
+from hybridplan.model.config import ModelConfig, SelectionConfig
 from hybridplan.model.features import FeatureExtractor, collate
 from hybridplan.model.heads import SUBSCORE_NAMES, AgentState, Forecast
 from hybridplan.model.network import AnchDriveNet, Context
@@ -75,8 +75,12 @@ class AnchDrivePolicy:
     """
 
     def __init__(self, net: AnchDriveNet, device: str = "cpu", denoising_steps: int | None = None, seed: int = 0,
-                 command_provider: CommandProvider | None = None, inference_t: int | None = None):
+                 command_provider: CommandProvider | None = None, inference_t: int | None = None,
+                 selection: dict | None = None):
         torch.set_flush_denormal(True)
+        if selection:
+            net.config = net.config.model_copy(update={"selection": load_config(
+                SelectionConfig, {**net.config.selection.model_dump(), **selection})})
         self.net = net.to(device).eval()
         self.device = torch.device(device)
         self.config: ModelConfig = net.config
@@ -114,7 +118,7 @@ class AnchDrivePolicy:
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", denoising_steps: int | None = None,
                         seed: int = 0, command_provider: CommandProvider | None = None,
-                        inference_t: int | None = None) -> "AnchDrivePolicy":
+                        inference_t: int | None = None, selection: dict | None = None) -> "AnchDrivePolicy":
         data = load_checkpoint(path, "anchdrive")
         try:
             cfg = load_config(ModelConfig, data["config"])
@@ -130,7 +134,7 @@ class AnchDrivePolicy:
             raise CheckpointError(f"{path}: {exc}") from None
         load_state(path, net, state)
         return cls(net, device=device, denoising_steps=denoising_steps, seed=seed, command_provider=command_provider,
-                   inference_t=inference_t)
+                   inference_t=inference_t, selection=selection)
 
     def config_dict(self) -> dict:
         return to_dict(self.config)

@@ -77,3 +77,10 @@ def test_evenly_spread_is_deterministic():
     assert evenly_spread(rows, 5) == [0, 25, 50, 74, 99]
     assert evenly_spread(rows, None) == rows
     assert np.all(np.diff(evenly_spread(rows, 10)) > 0)
+
+
+def test_planner_list_keeps_several_options_per_planner():
+    from hybridplan.eval.runner import split_planner_list
+
+    assert split_planner_list("human, anchdrive:steps=1,t=0,selection=imitation ,pdm_closed,hybrid:model.seed=1") == [
+        "human", "anchdrive:steps=1,t=0,selection=imitation", "pdm_closed", "hybrid:model.seed=1"]

@@ -233,3 +233,23 @@ def test_model_pass_scores_extra_candidates_like_its_own(scenes):
     assert all(np.allclose(again[k], own.subscores[k], atol=1e-5) for k in own.subscores)
     extra = mp.subscores(0, np.zeros((3, 8, 3)))
     assert set(extra) == set(SUBSCORE_NAMES) and extra["NC"].shape == (3,)
+
+
+def test_map_probes_read_the_drivable_area_under_the_box():
+    from hybridplan.data.synthetic import straight_road
+    from hybridplan.model.network import box_probe_points
+
+    policy = AnchDrivePolicy.from_config(load_config(ModelConfig, TINY_CONFIG.parent / "anchdrive.yaml"))
+    scene = straight_road(n_lanes=3).observation()
+    ctx = policy.net.encode(policy._batch([scene]))
+    t = torch.arange(1, 9) * 0.5
+    on_road = torch.stack([4.0 * t, torch.zeros(8)], -1)
+    off_road = torch.stack([4.0 * t, torch.full((8,), 25.0)], -1)
+    corners = box_probe_points(torch.stack([on_road, off_road])[None], ctx.ego_size_m)
+    assert corners.shape == (1, 2, 8, 5, 2)
+    assert torch.allclose(corners[0, 0, :, 4], on_road) and torch.allclose(corners[0, 0, 0, 0],
+                                                                        torch.tensor([2.0 + 2.4, 0.95]), atol=1e-5)
+    probes = policy.net.probe(ctx, corners.flatten(2, 3))
+    drivable, inside = probes[..., 0], probes[..., -1]
+    assert torch.all(inside == 1)
+    assert torch.all(drivable[0, 0] > 0.99) and torch.all(drivable[0, 1] < 0.01)
