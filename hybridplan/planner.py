@@ -6,11 +6,13 @@ and the result says which fallback fired.
 
 Ranking score of candidate i (weights in `ranking`)::
 
-    r_i = P_i · Π_{m ∈ gates} m_i · Σ_m w_m m_i / Σ_m w_m  +  w_conf · confidence_i
+    r_i = P_i · Π_{m ∈ gates} u_mi · Σ_m w_m u_mi / Σ_m w_m  +  w_conf · confidence_i,
+    u_mi = rule_mi^(1 − λ_m) · learned_mi^λ_m
 
 with the gates NC, DAC, DDC, TLC and the weighted sub-scores EP, TTC, LK, HC, EC of the rank-mode
-scorer (forecasts from the t0 boxes, route from the command), the model's confidence, and the
-plausibility P_i (0 for a plan that drives backwards against the t0 heading or flips its heading;
+scorer (forecasts from the t0 boxes, route from the command), each blended geometrically with the
+model's learned prediction of the same eval-mode sub-score (`learned.blend` λ; 0 = the rule alone,
+and a rule score of 0 stays 0), the model's confidence, and the plausibility P_i (0 for a plan that drives backwards against the t0 heading or flips its heading;
 such plans always rank last). A "brake in lane along the current heading" candidate is always in
 the pool, so a plausible plan always exists.
 """
@@ -110,6 +112,25 @@ class SmootherStage(StrictModel):
     recheck_tolerance: float = Field(0.02, ge=0)
 
 
+class LearnedStage(StrictModel):
+    """How the model's learned sub-scores enter the ranking (issue #12): per metric the weight λ of the
+    learned probability in the geometric blend with the rule score. Metrics not named keep the rule."""
+
+    blend: dict[str, float] = Field(default_factory=dict)
+
+    @field_validator("blend")
+    @classmethod
+    def _known(cls, blend: dict[str, float]) -> dict[str, float]:
+        from hybridplan.model.heads import SUBSCORE_NAMES
+
+        for name, weight in blend.items():
+            if name not in SUBSCORE_NAMES:
+                raise ValueError(f"unknown learned sub-score {name!r}; the model predicts {', '.join(SUBSCORE_NAMES)}")
+            if not 0.0 <= weight <= 1.0:
+                raise ValueError(f"blend weight of {name} must lie in [0, 1], got {weight}")
+        return blend
+
+
 class FallbackStage(StrictModel):
     pdm_closed: bool = True
     """Use PDM-Closed proposals when the model is off or fails."""
@@ -121,6 +142,7 @@ class PlannerConfig(StrictModel):
     plausibility: PlausibilityStage = Field(default_factory=PlausibilityStage)
     scorer: ScorerStage = Field(default_factory=ScorerStage)
     ranking: RankingWeights = Field(default_factory=RankingWeights)
+    learned: LearnedStage = Field(default_factory=LearnedStage)
     smoother: SmootherStage = Field(default_factory=SmootherStage)
     fallback: FallbackStage = Field(default_factory=FallbackStage)
 
@@ -141,6 +163,7 @@ class PlanResult:
     """Per candidate: static / a dynamic head name / pdm_closed / constant_velocity / brake."""
     model_scores: np.ndarray
     sub_scores: dict[str, np.ndarray]
+    """The rank-mode rule scores per metric (M,)."""
     ranking_scores: np.ndarray
     plausible: np.ndarray
     """(M,) False for a candidate that drives backwards against the t0 heading or flips its heading."""
@@ -151,6 +174,8 @@ class PlanResult:
     unsafe: bool = False
     """Every plausible candidate failed a gate; the least bad one was taken."""
     proposal_source: str = "model"
+    learned_scores: dict[str, np.ndarray] | None = None
+    """The model's learned sub-score probabilities per metric (M,), where the model ran."""
 
 
 @dataclass(frozen=True)
@@ -222,10 +247,10 @@ class HybridPlanner:
         previous = [_previous_plan(p) for p in (previous_xyh if previous_xyh is not None else [None] * len(scenes))]
         observations = [s.observation() for s in scenes]
         t0 = time.perf_counter()
-        proposals, model_failure = None, None
+        model_pass, model_failure = None, None
         if self.policy is not None:
             try:
-                proposals = self.policy.propose_batch(observations)
+                model_pass = self.policy.run(observations)
             except Exception as exc:
                 model_failure = f"model_failed: {type(exc).__name__}: {exc}"
         model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))
@@ -239,16 +264,21 @@ class HybridPlanner:
             prev, note = previous[k]
             if note:
                 fallbacks.append(note)
-            props = proposals[k] if proposals is not None else None
-            results.append(self._finish(obs, props, fallbacks, model_ms, prev))
+            props = model_pass.proposals[k] if model_pass is not None else None
+            learned = None if model_pass is None else _LearnedScorer(model_pass, k, fallbacks)
+            results.append(self._finish(obs, props, learned, fallbacks, model_ms, prev))
         return results
 
-    def _finish(self, scene: Scene, props, fallbacks: list[str], model_ms: float,
+    def _finish(self, scene: Scene, props, learned: "_LearnedScorer | None", fallbacks: list[str], model_ms: float,
                 previous: np.ndarray | None) -> PlanResult:
         timings = {"model": model_ms}
-        # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane
+        # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane; the
+        #    model's learned sub-scores of every candidate (on the scene it already encoded)
         t = time.perf_counter()
         pool = self._candidates(scene, props, fallbacks)
+        learned_scores = None
+        if learned is not None and props is not None and props.subscores is not None and self.config.learned.blend:
+            learned_scores = learned.pool(props, pool.plans_xyh)
         timings["proposals"] = (time.perf_counter() - t) * 1e3
 
         # 2. plausibility: nothing that drives backwards or flips its heading may win
@@ -256,7 +286,7 @@ class HybridPlanner:
 
         # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
         t = time.perf_counter()
-        sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, fallbacks, previous)
+        sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, learned_scores, fallbacks, previous)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(plausible))
         unsafe = bool(sub) and not np.any((gate > 0) & plausible)
@@ -273,8 +303,9 @@ class HybridPlanner:
 
         # 4. smoothing, kept only if the smoothed plan is still plausible
         t = time.perf_counter()
+        recheck_learned = None if learned_scores is None else (lambda plan: learned.scores(plan))
         final, smoothed = self._smooth(scene, raw, sub, ranking[best], pool.confidence[best], best, fallbacks,
-                                       previous)
+                                       previous, recheck_learned)
         if smoothed and not plausible_plans(final[None], scene, self.config.plausibility)[0]:
             fallbacks.append("smoothing_rejected: the smoothed plan is implausible; raw winner kept")
             final, smoothed = raw, False
@@ -284,7 +315,7 @@ class HybridPlanner:
                           anchors_xyh=np.asarray(pool.anchors_xyh), anchor_source=pool.labels,
                           model_scores=pool.confidence, sub_scores=sub, ranking_scores=ranking, plausible=plausible,
                           chosen_index=best, smoothed=smoothed, fallbacks=fallbacks, timings_ms=timings,
-                          unsafe=unsafe, proposal_source=pool.source)
+                          unsafe=unsafe, proposal_source=pool.source, learned_scores=learned_scores)
 
     def _candidates(self, scene: Scene, props, fallbacks: list[str]) -> _Candidates:
         if props is not None and _finite(props.trajectories_xyh):
@@ -314,14 +345,14 @@ class HybridPlanner:
                 fallbacks.append(f"pdm_closed_failed: {type(exc).__name__}: {exc}")
         return constant_velocity_plan(scene)[None], "constant_velocity"
 
-    def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, fallbacks: list[str],
-              previous: np.ndarray | None):
+    def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, learned: Mapping[str, np.ndarray] | None,
+              fallbacks: list[str], previous: np.ndarray | None):
         if not self.config.scorer.enabled:
             return {}, conf.copy()
         if previous is not None:
             try:
                 sub = sub_scores(self.scorer.score(scene, cands, previous=previous))
-                return sub, self.ranking_score(sub, conf)
+                return sub, self.ranking_score(sub, conf, learned)
             except Exception as exc:  # rank without EC's previous plan before giving up the gates
                 fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
         try:
@@ -329,10 +360,22 @@ class HybridPlanner:
         except Exception as exc:
             fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
             return {}, conf.copy()
-        return sub, self.ranking_score(sub, conf)
+        return sub, self.ranking_score(sub, conf, learned)
 
-    def ranking_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
+    def blended(self, sub: Mapping[str, np.ndarray], learned: Mapping[str, np.ndarray] | None) -> dict:
+        """The rule scores blended with the learned ones: rule^(1 − λ) · learned^λ per `learned.blend`."""
+        if not learned:
+            return dict(sub)
+        out = dict(sub)
+        for name, lam in self.config.learned.blend.items():
+            if lam > 0 and name in learned:
+                out[name] = np.asarray(sub[name]) ** (1.0 - lam) * np.clip(learned[name], 1e-6, 1.0) ** lam
+        return out
+
+    def ranking_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray,
+                      learned: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
         w = self.config.ranking
+        sub = self.blended(sub, learned)
         gate = np.prod([sub[g] for g in w.gates], axis=0) if w.gates else np.ones(len(conf))
         weights = {m: getattr(w, m) for m in WEIGHTED}
         weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / sum(weights.values())
@@ -349,7 +392,7 @@ class HybridPlanner:
         return passed + weighted / (1.0 + w.confidence + 1e-9)
 
     def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
-                fallbacks: list[str], previous: np.ndarray | None) -> tuple[np.ndarray, bool]:
+                fallbacks: list[str], previous: np.ndarray | None, learned=None) -> tuple[np.ndarray, bool]:
         if self.smoother is None:
             return raw, False
         from solvers import InitialState
@@ -380,11 +423,33 @@ class HybridPlanner:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False
             worse_gate = any(check[g][0] < sub[g][best] for g in self.config.ranking.gates)
-            new_rank = self.ranking_score(check, np.array([raw_conf]))[0]
+            new_rank = self.ranking_score(check, np.array([raw_conf]), None if learned is None else learned(out))[0]
             if worse_gate or new_rank < raw_rank - self.config.smoother.recheck_tolerance:
                 fallbacks.append("smoothing_rejected: the re-check scored it worse; raw winner kept")
                 return raw, False
         return out, True
+
+
+class _LearnedScorer:
+    """The model's learned sub-scores of one scene's candidates, from the pass that encoded it."""
+
+    def __init__(self, model_pass, index: int, fallbacks: list[str]):
+        self.model_pass, self.index, self.fallbacks = model_pass, index, fallbacks
+
+    def pool(self, props, plans_xyh: np.ndarray) -> dict[str, np.ndarray] | None:
+        """Learned scores of the whole pool: the model's own candidates, then the extra ones."""
+        n = len(props.trajectories_xyh)
+        extra = self.scores(plans_xyh[n:])
+        if extra is None:
+            return None
+        return {k: np.concatenate([v, extra[k]]) for k, v in props.subscores.items()}
+
+    def scores(self, plans_xyh: np.ndarray) -> dict[str, np.ndarray] | None:
+        try:
+            return self.model_pass.subscores(self.index, np.asarray(plans_xyh).reshape(-1, len(FUTURE_TIMES_S), 3))
+        except Exception as exc:  # rank with the rule scores alone rather than fail
+            self.fallbacks.append(f"learned_scores_failed: {type(exc).__name__}: {exc}; rule scores alone")
+            return None
 
 
 def sub_scores(table) -> dict[str, np.ndarray]:
