@@ -5,25 +5,14 @@ import numpy as np
 from hybridplan.scoring.oracle import ShapelyCollisionChecker
 from hybridplan.scoring.pdm import PDMClosedPlanner
 
+from scoring_helpers import perturbed_plans
+
 HUMAN_NC_DAC_MIN = 0.85
 """Measured 0.89 on these files and 0.91 on the test split (benchmarks/bench_scorer.py); most failures are the
 spec's LQR lagging through tight, fast turns of the SUMO-simulated files (docs/scoring.md)."""
 HUMAN_REPLAYED_NC_DAC_MIN = 0.94
 """The same futures replayed untracked (`sim.tracker: replay`): what the map and the boxes alone say. Measured
 0.958 on these files and 0.973 on the test split; the rest are recorded boxes over the road edge."""
-
-
-def perturbed_plans(scene, rng, k=20):
-    """The human future and k-1 variants: speed scaled, shifted sideways, rotated; many collide."""
-    human = scene.truth.ego_future_xyh
-    out = [human]
-    for _ in range(k - 1):
-        p = human.copy()
-        p[:, :2] *= rng.uniform(0.3, 1.7)
-        p[:, 1] += rng.uniform(-4.0, 4.0) * np.linspace(0.2, 1.0, 8)
-        p[:, 2] += rng.normal(0.0, 0.05)
-        out.append(p)
-    return np.stack(out)
 
 
 def test_fcl_and_shapely_oracle_agree_on_every_decision(scorer, real_scenes):
@@ -33,7 +22,7 @@ def test_fcl_and_shapely_oracle_agree_on_every_decision(scorer, real_scenes):
     situations = collisions = ttc_hits = 0
     for i in picks:
         scene = real_scenes[i]
-        inp = scorer.collision_inputs(scene, perturbed_plans(scene, rng))
+        inp = scorer.collision_inputs(scene, perturbed_plans(scene.truth.ego_future_xyh, rng))
         ctx = scorer.context(scene)
         a = scorer.checker.check(inp, ctx.agent_objects)
         b = oracle.check(inp)

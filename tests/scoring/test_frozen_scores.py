@@ -1,0 +1,44 @@
+"""The scorer gives exactly the scores it gave before it was made faster and consolidated (`frozen_scores.py`)."""
+
+import numpy as np
+import pytest
+
+from hybridplan.scoring import EPDMScorer
+
+from frozen_scores import FIXTURE, METRICS, load, table_values
+
+
+@pytest.fixture(scope="module")
+def cases():
+    if not FIXTURE.is_file():
+        pytest.fail(f"{FIXTURE} is missing")
+    return load()
+
+
+@pytest.mark.parametrize("mode", ["rank", "eval"])
+def test_scores_equal_the_frozen_ones_bit_for_bit(cases, mode):
+    compared = 0
+    for case in cases:
+        scene = case["scene"].observation() if mode == "rank" else case["scene"]
+        want = case["expected"]
+        scorer = EPDMScorer(mode=mode)
+        for when in ("cold", "warm"):
+            got = table_values(scorer.score(scene, case["plans"], previous=case["previous"]))
+            for m in METRICS:
+                np.testing.assert_array_equal(got[m], want[f"{mode}_{when}"][m],
+                                              err_msg=f"{scene.scene_id} {mode} {when} {m}")
+                compared += got[m].size
+        np.testing.assert_array_equal(scorer.context(scene).proposals.poses_xyh, want[f"{mode}_proposals_xyh"],
+                                      err_msg=f"{scene.scene_id} {mode} proposals")
+    assert len(cases) >= 20 and compared >= 20 * 2 * 35 * len(METRICS)
+
+
+def test_the_frozen_scenes_hold_collisions_ttc_hits_and_red_lights(cases):
+    """What the comparison covers: candidates that collide, TTC hits, DAC and TLC failures, EC both ways."""
+    for mode in ("rank", "eval"):
+        tables = [c["expected"][f"{mode}_cold"] for c in cases]
+        cat = {m: np.concatenate([t[m] for t in tables]) for m in METRICS}
+        assert (cat["nc"] == 0).sum() >= 50 and (cat["ttc"] == 0).sum() >= 50, mode
+        assert (cat["dac"] == 0).sum() >= 50 and (cat["tlc"] == 0).sum() >= 10, mode
+        assert (cat["ec"] == 0).sum() >= 10 and (cat["ec"] == 1).sum() >= 100, mode
+        assert 0 < (cat["epdms"] > 0.5).mean() < 1, mode
