@@ -92,18 +92,18 @@ def main() -> None:
     agree = decisions = collisions = 0
     human_ok = []
     for scene, p in zip(scenes, plans):
-        fcl_scorer._cache.clear()
+        fcl_scorer.clear_cache()
         table, ms = timed(fcl_scorer.score, scene, p)
         t_fcl.append(ms)
         again, ms = timed(fcl_scorer.score, scene, p)
         t_warm.append(ms)
         obs = scene.observation()
-        rank_scorer._cache.clear()
+        rank_scorer.clear_cache()
         _, ms = timed(rank_scorer.score, obs, p)
         t_rank.append(ms)
         _, ms = timed(rank_scorer.score, obs, p)
         t_rank_warm.append(ms)
-        oracle_scorer._cache.clear()
+        oracle_scorer.clear_cache()
         table_o, ms = timed(oracle_scorer.score, scene, p)
         t_oracle.append(ms)
         inp = fcl_scorer.collision_inputs(scene, p)

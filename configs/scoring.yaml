@@ -49,6 +49,15 @@ forecast:                           # rank mode only (eval uses recorded futures
   min_speed_mps: 0.5                # slower agents keep constant velocity
   max_heading_diff_rad: 0.6         # lane direction vs agent heading to follow the lane
   offset_decay_time_s: null         # lateral offset to the centerline: null keeps it
+robust:                             # rank mode only: NC and TTC are the worst over each agent's kept futures
+  enabled: true                     # false: each agent's most likely future alone
+  min_probability: 0.1              # forecast modes at least this likely (and each agent's most likely one)
+  brake_lead:                       # and a moving vehicle ahead on the route braking to a stop
+    enabled: true
+    decel_mps2: 3.0                 # its most likely path re-timed to this deceleration
+    min_speed_mps: 1.0              # vehicles faster than this at t0
+    max_lateral_offset_m: 2.5       # centre this close to the route centerline
+    max_heading_diff_rad: 0.8       # heading this close to the route direction
 sim:
   dt_s: 0.1
   tracker: lqr                      # lqr (the spec's) | replay (diagnostic: the plan untracked)

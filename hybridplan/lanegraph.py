@@ -51,12 +51,16 @@ def project(xy: np.ndarray, point: np.ndarray) -> tuple[float, float]:
 
 
 class LaneIndex:
-    """Spatial index of lane polygons for point-in-lane queries."""
+    """Spatial index of lane polygons for point-in-lane queries.
 
-    def __init__(self, lanes: Iterable[Lane]):
+    `polygons` (one per lane, each `shapely.make_valid` of the lane's `polygon_xy_m`) saves building
+    them again where the caller has them (the scorer's `MapGeometry`)."""
+
+    def __init__(self, lanes: Iterable[Lane], polygons: list | None = None):
         self.lanes: list[Lane] = list(lanes)
         self.by_id: dict[int, Lane] = {lane.id: lane for lane in self.lanes}
-        polys = [shapely.make_valid(shapely.Polygon(lane.polygon_xy_m)) for lane in self.lanes]
+        polys = polygons if polygons is not None else [shapely.make_valid(shapely.Polygon(lane.polygon_xy_m))
+                                                       for lane in self.lanes]
         self.polygons = polys
         self.tree = STRtree(polys)
 

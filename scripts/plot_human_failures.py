@@ -19,7 +19,7 @@ from matplotlib.patches import Polygon as MplPolygon
 
 from hybridplan.data.cache import SceneCache
 from hybridplan.scoring.audit import HumanAudit
-from hybridplan.scoring.geometry import box_corners
+from hybridplan.geometry import box_corners
 from hybridplan.viz import auto_view, draw_scene, save_figure
 
 

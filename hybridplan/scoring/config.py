@@ -8,6 +8,7 @@ from typing import Literal, Mapping
 from pydantic import Field, model_validator
 
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config
+from hybridplan.metrics import DEFAULT_WEIGHTS, Metric
 from hybridplan.sim.simulate import SimConfig
 
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "scoring.yaml"
@@ -16,11 +17,11 @@ DEFAULT_CONFIG_PATH = CONFIG_DIR / "scoring.yaml"
 class Weights(StrictModel):
     """Weights of the averaged metrics: EPDMS = mult × (ep·EP + ttc·TTC + lk·LK + hc·HC + ec·EC) / sum."""
 
-    ep: float = Field(5.0, ge=0)
-    ttc: float = Field(5.0, ge=0)
-    lk: float = Field(2.0, ge=0)
-    hc: float = Field(2.0, ge=0)
-    ec: float = Field(2.0, ge=0)
+    ep: float = Field(DEFAULT_WEIGHTS[Metric.EP], ge=0)
+    ttc: float = Field(DEFAULT_WEIGHTS[Metric.TTC], ge=0)
+    lk: float = Field(DEFAULT_WEIGHTS[Metric.LK], ge=0)
+    hc: float = Field(DEFAULT_WEIGHTS[Metric.HC], ge=0)
+    ec: float = Field(DEFAULT_WEIGHTS[Metric.EC], ge=0)
 
     @model_validator(mode="after")
     def _positive_sum(self):
@@ -163,6 +164,32 @@ class ForecastConfig(StrictModel):
     """lane_following: time constant of the lateral offset's decay to the centerline; null keeps it."""
 
 
+class BrakeLeadConfig(StrictModel):
+    """The braking-lead hypothesis of rank mode: a moving vehicle ahead on the ego's route may brake to a stop."""
+
+    enabled: bool = True
+    decel_mps2: float = Field(3.0, gt=0)
+    """Its most likely path re-timed to decelerate at this rate from its t0 speed to a stop (never
+    faster than that path)."""
+    min_speed_mps: float = Field(1.0, ge=0)
+    """Only vehicles faster than this at t0 get it."""
+    max_lateral_offset_m: float = Field(2.5, gt=0)
+    """Only vehicles whose centre is this close to the route centerline at t0 (the ego's lane)."""
+    max_heading_diff_rad: float = Field(0.8, gt=0, le=3.141592653589793)
+    """Only vehicles heading this close to the route's direction at their projection (following traffic)."""
+
+
+class RobustConfig(StrictModel):
+    """Rank-mode NC and TTC over several futures per agent (docs/scoring.md, "Robust rank-mode safety"):
+    a candidate is judged against every kept hypothesis, and its NC and TTC are the worst over them."""
+
+    enabled: bool = True
+    """false: one future per agent, its most likely row."""
+    min_probability: float = Field(0.1, ge=0, le=1)
+    """Forecast rows at least this likely are kept (and each agent's most likely row always)."""
+    brake_lead: BrakeLeadConfig = Field(default_factory=BrakeLeadConfig)
+
+
 class ScoringConfig(StrictModel):
     weights: Weights = Field(default_factory=Weights)
     area: AreaConfig = Field(default_factory=AreaConfig)
@@ -177,6 +204,7 @@ class ScoringConfig(StrictModel):
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
     route: RouteConfig = Field(default_factory=RouteConfig)
     forecast: ForecastConfig = Field(default_factory=ForecastConfig)
+    robust: RobustConfig = Field(default_factory=RobustConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 
 

@@ -1,4 +1,4 @@
-"""Lane-following agent forecasts for rank mode.
+"""Agent forecasts for rank mode: the `Forecaster` protocol, constant velocity and lane following.
 
 A moving agent (speed above `min_speed_mps`, moving forward along its heading) that stands in a
 lane whose direction is within `max_heading_diff_rad` of its heading drives along that lane's
@@ -17,20 +17,78 @@ concatenated successor chains for all agents and steps.
 
 from __future__ import annotations
 
-import math
-from collections import OrderedDict
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import shapely
 
 from hybridplan.lanegraph import LaneIndex
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Agents, MapData, wrap_angle
-from hybridplan.scoring.agents import AgentTracks, ConstantVelocityForecaster, _sanitised
+from hybridplan.scoring.agents import AgentTracks, tracks_from_states
+from hybridplan.scoring.cache import IdentityCache
+
+if TYPE_CHECKING:
+    from hybridplan.scoring.config import ForecastConfig
 
 _CHAIN_MARGIN_M = 5.0
 """Chains reach this far past the last forecast arclength (then the path is extrapolated straight)."""
 _DUPLICATE_M = 1e-3
 """Consecutive chain points closer than this are merged (as `lanegraph._join`)."""
+
+
+class Forecaster(Protocol):
+    """Predicts agent states from what is known at t0 only (boxes, headings, velocities, the map).
+
+    Returns rows whose `agent_index` are rows of `agents`; several rows of one agent are hypotheses
+    (with their probabilities). `map_data` / `lane_index` (a `LaneIndex` of `map_data.lanes`, passed
+    to save rebuilding it) are optional; a forecaster that needs the map falls back to constant
+    velocity without it.
+    """
+
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
+                 map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks: ...
+
+
+class ConstantVelocityForecaster:
+    """Each agent keeps its t0 velocity vector; the box keeps its t0 heading. The map is not used."""
+
+    def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
+                 map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks:
+        n = len(agents)
+        t = np.arange(n_steps) * dt_s
+        vel = np.asarray(agents.velocity_mps, dtype=np.float64).reshape(n, 2)
+        xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(n, 1, 2) + vel[:, None, :] * t[None, :, None]
+        heading = np.repeat(np.asarray(agents.heading_rad, dtype=np.float64).reshape(n, 1), n_steps, axis=1)
+        speed = np.repeat(np.linalg.norm(vel, axis=1)[:, None], n_steps, axis=1)
+        return tracks_from_states(agents, xy, heading, speed, np.ones((n, n_steps), dtype=bool))
+
+
+def make_forecaster(config: "ForecastConfig | str") -> Forecaster:
+    """The forecaster of a `ForecastConfig` (or of a kind name, with default thresholds)."""
+    kind = config if isinstance(config, str) else config.kind
+    if kind == "constant_velocity":
+        return ConstantVelocityForecaster()
+    if kind == "lane_following":
+        return LaneFollowingForecaster() if isinstance(config, str) else LaneFollowingForecaster.from_config(config)
+    raise ValueError(f"forecast.kind: unknown forecaster {kind!r}")
+
+
+def merge_forecast(rule: AgentTracks, given: AgentTracks, n_agents: int) -> AgentTracks:
+    """The given rows, and the rule forecaster's rows of every agent they do not cover, in agent order.
+
+    `given.agent_index` must be rows of the scene's `n_agents` agents and `given` must have the rule
+    forecast's steps; anything else raises a ValueError naming the field."""
+    if given.xy_m.shape[1:] != rule.xy_m.shape[1:]:
+        raise ValueError(f"forecast.xy_m: expected {rule.xy_m.shape[1]} steps at the scorer's time step, got shape "
+                         f"{given.xy_m.shape}")
+    idx = given.agent_index
+    if len(idx) and (idx.min() < 0 or idx.max() >= n_agents):
+        raise ValueError(f"forecast.agent_index: values must be rows of the scene's {n_agents} agents, "
+                         f"got {idx.min()}..{idx.max()}")
+    if not np.all(np.isfinite(given.probability)) or np.any((given.probability < 0) | (given.probability > 1)):
+        raise ValueError("forecast.probability: values must be finite and in [0, 1]")
+    uncovered = ~np.isin(rule.agent_index, idx)
+    return rule.subset(uncovered).concat(given).in_agent_order()
 
 
 class LaneFollowingForecaster:
@@ -48,8 +106,8 @@ class LaneFollowingForecaster:
         self.max_heading_diff_rad = float(max_heading_diff_rad)
         self.offset_decay_time_s = offset_decay_time_s
         self._cv = ConstantVelocityForecaster()
-        self._indices = _IdentityCache(cache_size)
-        self._tables = _IdentityCache(cache_size)
+        self._indices = IdentityCache(cache_size)
+        self._tables = IdentityCache(cache_size)
 
     @classmethod
     def from_config(cls, cfg) -> "LaneFollowingForecaster":
@@ -60,10 +118,10 @@ class LaneFollowingForecaster:
                  map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks:
         cv = self._cv.forecast(agents, n_steps, dt_s)
         if lane_index is None and map_data is not None and len(map_data.lanes):
-            lane_index = self._indices.get(map_data, lambda m: LaneIndex(m.lanes))
+            lane_index = self._indices.get((map_data,), lambda: LaneIndex(map_data.lanes))
         if lane_index is None or not lane_index.lanes or len(agents) == 0 or n_steps < 2:
             return cv
-        table = self._tables.get(lane_index, _LaneTable)
+        table = self._table(lane_index)
         match = self.match_lanes(agents, lane_index, table)
         if match is None:
             return cv
@@ -76,12 +134,12 @@ class LaneFollowingForecaster:
         out_h = cv.heading_rad.copy()
         out_xy[rows, 1:] = xy[usable, 1:]  # step 0 stays the observed box, as in the constant-velocity forecast
         out_h[rows, 1:] = heading[usable, 1:]
-        return _sanitised(agents, out_xy, out_h, cv.speed_mps, cv.valid)
+        return tracks_from_states(agents, out_xy, out_h, cv.speed_mps, cv.valid)
 
     def match_lanes(self, agents: Agents, index: LaneIndex, table: "_LaneTable | None" = None):
         """The agents that follow a lane: (agent rows, lane columns in `index.lanes`, arclength on the
         lane's centerline, signed offset left of it), or None when none does."""
-        table = table or self._tables.get(index, _LaneTable)
+        table = table or self._table(index)
         xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(-1, 2)
         heading = np.asarray(agents.heading_rad, dtype=np.float64).reshape(-1)
         vel = np.asarray(agents.velocity_mps, dtype=np.float64).reshape(-1, 2)
@@ -122,6 +180,9 @@ class LaneFollowingForecaster:
         return moving[p_idx[first]], g_idx[first], s[first], lateral[first]
 
     # ------------------------------------------------------------------ internals
+    def _table(self, index: LaneIndex) -> "_LaneTable":
+        return self._tables.get((index,), lambda: _LaneTable(index))
+
     def _along_chains(self, table: "_LaneTable", cols, s0, d0, speed, t):
         """Poses (A, T, 2), headings (A, T) of agents driving along their lanes' chains, and which are usable."""
         need: dict[int, float] = {}
@@ -199,7 +260,7 @@ class _LaneTable:
         best = None
         if options:
             h = float(self.end_heading[c])
-            best = min(options, key=lambda o: abs(_wrap(float(self.end_heading[o]) - h)))
+            best = min(options, key=lambda o: abs(float(wrap_angle(float(self.end_heading[o]) - h))))
         self._next[c] = best
         return best
 
@@ -214,26 +275,3 @@ class _LaneTable:
             seq.append(nxt)
             length += float(self.length[nxt])
         return seq
-
-
-class _IdentityCache:
-    """The last few values built from objects, keyed by the objects' identity (kept alive here)."""
-
-    def __init__(self, size: int):
-        self._items: OrderedDict = OrderedDict()
-        self._size = max(1, size)
-
-    def get(self, obj, build):
-        hit = self._items.get(id(obj))
-        if hit is not None and hit[0] is obj:
-            self._items.move_to_end(id(obj))
-            return hit[1]
-        value = build(obj)
-        self._items[id(obj)] = (obj, value)
-        if len(self._items) > self._size:
-            self._items.popitem(last=False)
-        return value
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -11,45 +11,40 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from numba import njit
 
+from hybridplan.geometry import locate_on_polylines
 from hybridplan.lanegraph import LaneIndex
 from hybridplan.scene import MapData, Route
 
 
-def box_corners(xy_m: np.ndarray, heading_rad: np.ndarray, length_m, width_m) -> np.ndarray:
-    """Corners (..., 4, 2) of boxes centred at `xy_m` (..., 2): front-left, front-right, rear-right, rear-left."""
-    c, s = np.cos(heading_rad)[..., None], np.sin(heading_rad)[..., None]
-    hl = np.asarray(length_m, dtype=np.float64)[..., None] / 2.0
-    hw = np.asarray(width_m, dtype=np.float64)[..., None] / 2.0
-    lon = hl * np.array([1.0, 1.0, -1.0, -1.0])
-    lat = hw * np.array([1.0, -1.0, -1.0, 1.0])
-    x = xy_m[..., 0:1] + c * lon - s * lat
-    y = xy_m[..., 1:2] + s * lon + c * lat
-    return np.stack([x, y], axis=-1)
-
-
-def _polygon(xy: np.ndarray):
-    """A valid areal geometry from a ring (possibly self-intersecting or degenerate); empty if none."""
-    try:
-        poly = shapely.make_valid(shapely.Polygon(xy))
-    except (shapely.errors.GEOSException, ValueError):
-        return shapely.Polygon()
-    parts = [g for g in shapely.get_parts(poly) if g.geom_type in ("Polygon", "MultiPolygon")]
-    return shapely.union_all(parts) if parts else shapely.Polygon()
-
-
-def _polygons(rings: list[np.ndarray]) -> list:
-    """`_polygon` of each ring; built in one vectorised call, `_polygon` only for the invalid ones."""
+def _lane_polygons(rings: list[np.ndarray]) -> tuple[list, list]:
+    """(`shapely.make_valid(shapely.Polygon(ring))` of each ring, as `LaneIndex` builds lane polygons;
+    their polygonal parts, for the area tests). Built in one vectorised call, with `make_valid` only
+    for the invalid rings (a valid polygon is its own `make_valid`); a ring shapely cannot build is
+    an empty polygon."""
     if not rings:
-        return []
+        return [], []
     try:
         idx = np.repeat(np.arange(len(rings)), [len(r) for r in rings])
         polys = shapely.polygons(shapely.linearrings(np.concatenate(rings), indices=idx))
+        valid = shapely.is_valid(polys)
     except (shapely.errors.GEOSException, ValueError):
-        return [_polygon(r) for r in rings]
-    valid = shapely.is_valid(polys)
-    return [p if ok else _polygon(r) for p, ok, r in zip(polys, valid, rings)]
+        polys, valid = [None] * len(rings), np.zeros(len(rings), dtype=bool)
+    made = [p if ok else _made_valid(r) for p, ok, r in zip(polys, valid, rings)]
+    return made, [p if ok else _areal(m) for p, ok, m in zip(polys, valid, made)]
+
+
+def _made_valid(xy: np.ndarray):
+    try:
+        return shapely.make_valid(shapely.Polygon(xy))
+    except (shapely.errors.GEOSException, ValueError):
+        return shapely.Polygon()
+
+
+def _areal(geom):
+    """The union of the polygonal parts of a `make_valid` result (it may hold lines and points)."""
+    parts = [g for g in shapely.get_parts(geom) if g.geom_type in ("Polygon", "MultiPolygon")]
+    return shapely.union_all(parts) if parts else shapely.Polygon()
 
 
 def _crop_line_lanes(lanes, links: str) -> set[int]:
@@ -120,7 +115,7 @@ class MapGeometry:
         extend = self.map_edge_extension_m > 0
         self.open_end_ids = map_edge_ends(self.lanes) if extend else set()
         self.open_start_ids = map_edge_starts(self.lanes) if extend else set()
-        self.polygons = _polygons([lane.polygon_xy_m for lane in self.lanes])
+        self._index_polygons, self.polygons = _lane_polygons([lane.polygon_xy_m for lane in self.lanes])
         owner, rings = [], []
         for i, lane in enumerate(self.lanes):
             if not self.polygons[i].is_empty:
@@ -130,7 +125,7 @@ class MapGeometry:
                 rings += stubs
         if rings:
             owner = np.array(owner)
-            stubs = np.array(_polygons(rings), dtype=object)
+            stubs = np.array(_lane_polygons(rings)[1], dtype=object)
             for i in np.unique(owner):
                 self.polygons[i] = shapely.union_all([self.polygons[i], *stubs[owner == i]])
         n = len(self.lanes)
@@ -151,8 +146,9 @@ class MapGeometry:
 
     @property
     def lane_index(self) -> LaneIndex:
+        """A `LaneIndex` of the lanes (their own polygons, without the map-edge stubs), built once."""
         if self._lane_index is None:
-            self._lane_index = LaneIndex(self.lanes)
+            self._lane_index = LaneIndex(self.lanes, self._index_polygons)
         return self._lane_index
 
     @property
@@ -260,52 +256,26 @@ class RouteGeometry:
         """Unsigned distance (...,) of points (..., 2) from the centerline (`shapely.distance`)."""
         return self._locate(xy_m)[1]
 
+    def locate(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(arclength, distance, heading of the centerline there) of finite points (..., 2)."""
+        shape = np.shape(xy_m)[:-1]
+        s, d, seg = self._on_line(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+        step = self.centerline_xy_m[seg + 1] - self.centerline_xy_m[seg]
+        return s.reshape(shape), d.reshape(shape), np.arctan2(step[:, 1], step[:, 0]).reshape(shape)
+
     def _locate(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         shape = np.shape(xy_m)[:-1]
-        pts = np.ascontiguousarray(np.asarray(xy_m, dtype=np.float64).reshape(-1, 2))
+        pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
         if not np.all(np.isfinite(pts)):
             geoms = shapely.points(pts)
             return (shapely.line_locate_point(self.line, geoms).reshape(shape),
                     shapely.distance(self.line, geoms).reshape(shape))
-        s, d = _locate_on_polyline(self.centerline_xy_m, pts)
+        s, d, _ = self._on_line(pts)
         return s.reshape(shape), d.reshape(shape)
 
-
-@njit(cache=True)
-def _locate_on_polyline(line, pts):
-    """(arclength, distance) of each point's closest point on a polyline without repeated points.
-
-    GEOS' own definitions, operation for operation: `Distance::pointToSegment` for the distance,
-    the first segment of least distance, and the projection factor clipped to the segment for the
-    arclength (`LengthIndexOfPoint`), so the numbers equal shapely's `line_locate_point` and
-    `distance` (tested).
-    """
-    n_pts = pts.shape[0]
-    meas = np.empty(n_pts)
-    dist = np.empty(n_pts)
-    for i in range(n_pts):
-        px, py = pts[i, 0], pts[i, 1]
-        best, best_m, start = np.inf, 0.0, 0.0
-        for j in range(line.shape[0] - 1):
-            ax, ay, bx, by = line[j, 0], line[j, 1], line[j + 1, 0], line[j + 1, 1]
-            ux, uy = bx - ax, by - ay
-            len2 = ux * ux + uy * uy
-            dax, day = px - ax, py - ay
-            r = (dax * ux + day * uy) / len2
-            if r <= 0.0:
-                d = np.sqrt(dax * dax + day * day)
-            elif r >= 1.0:
-                d = np.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
-            else:
-                d = np.abs((-day) * ux - (-dax) * uy) / len2 * np.sqrt(len2)
-            seg_len = np.sqrt(len2)
-            if d < best:
-                best = d
-                best_m = start if r <= 0.0 else (start + r * seg_len if r <= 1.0 else start + seg_len)
-            start += seg_len
-        meas[i] = best_m
-        dist[i] = best
-    return meas, dist
+    def _on_line(self, pts: np.ndarray):
+        n_seg = np.array([len(self.centerline_xy_m) - 1])
+        return locate_on_polylines(self.centerline_xy_m, np.zeros(1), n_seg, pts, np.zeros(len(pts)))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import shapely
 from hybridplan.scoring.collision import (CollisionInputs, CollisionResult, first_counted_ttc_hits,
                                           nc_from_first_collisions, ttc_counts, ttc_deltas, ttc_projections)
 from hybridplan.scoring.config import CollisionConfig, TTCConfig
-from hybridplan.scoring.geometry import box_corners
+from hybridplan.geometry import box_corners
 
 
 class ShapelyCollisionChecker:

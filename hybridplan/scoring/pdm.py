@@ -16,7 +16,7 @@ import numpy as np
 
 from hybridplan.scene import Scene
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
-from hybridplan.scoring.proposals import Proposals
+from hybridplan.scoring.proposals import ReferenceProposals
 from hybridplan.scoring.scorer import EPDMScorer, ScoreTable
 
 
@@ -26,7 +26,7 @@ class PDMPlan:
 
     poses_xyh: np.ndarray
     index: int
-    proposals: Proposals
+    proposals: ReferenceProposals
     table: ScoreTable
 
 

@@ -21,8 +21,9 @@ from hybridplan.sim.simulate import N_STATES, STEPS_PER_POSE, InitialState
 
 
 @dataclass(frozen=True)
-class Proposals:
-    """P proposals: 8 poses each (P, 8, 3), their dense 0.1 s poses (P, 41, 3), and what made them."""
+class ReferenceProposals:
+    """P reference proposals (the EP normaliser's and the `pdm_closed` planner's; not the model's
+    `Proposals`): 8 poses each (P, 8, 3), their dense 0.1 s poses (P, 41, 3), and what made them."""
 
     poses_xyh: np.ndarray
     dense_xyh: np.ndarray
@@ -72,7 +73,7 @@ def red_light_stops(areas: LightAreas, known_red: np.ndarray, front_s_m: float) 
 
 def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: float, ego_width_m: float,
                     speed_limit_mps: float, tracks: AgentTracks, stops_s: list[float], cfg: ReferenceConfig,
-                    dt_s: float = 0.1) -> Proposals:
+                    dt_s: float = 0.1) -> ReferenceProposals:
     """IDM proposals along `route` from `start` (forecast `tracks` as lead agents)."""
     offsets = np.repeat(np.asarray(cfg.lateral_offsets_m, dtype=np.float64), len(cfg.speed_fractions))
     targets = np.tile(np.asarray(cfg.speed_fractions, dtype=np.float64) * speed_limit_mps, len(cfg.lateral_offsets_m))
@@ -108,7 +109,7 @@ def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: flo
     xy = p + offsets[:, None, None] * normal
     dense = np.concatenate([xy, h[..., None]], axis=-1)
     poses = dense[:, STEPS_PER_POSE::STEPS_PER_POSE]
-    return Proposals(poses, dense, offsets, targets)
+    return ReferenceProposals(poses, dense, offsets, targets)
 
 
 @njit(cache=True)

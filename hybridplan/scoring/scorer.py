@@ -3,38 +3,38 @@
 One scorer serves two uses:
 - ``mode="eval"``: agents are every recorded object of the horizon (`Scene.recorded_agents()`), light
   states the recorded ones, the route is the truth route;
-- ``mode="rank"``: agents are forecasts from the boxes at t0, light states the t0 ones held, the
-  route comes from the command; `scene.truth` is never read.
+- ``mode="rank"``: agents are forecasts from the boxes at t0 (the configured forecaster's, or a given
+  per-scene forecast over it), judged by the robust rule (`robust.py`); light states the t0 ones
+  held, the route comes from the command; `scene.truth` is never read.
 Per-scene geometry (lane polygons, route, agent tracks and FCL boxes, reference proposals and
-their scores) is built once per scene and mode and reused for every call on that scene.
+their scores) is built once per scene, mode and forecast and reused for every call on that scene.
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Mapping
 
 import numpy as np
 
+from hybridplan.geometry import box_corners
 from hybridplan.lanegraph import route_from_command
+from hybridplan.metrics import EPDMS, GATES, HUMAN_FILTERED, WEIGHTED
 from hybridplan.scene import FUTURE_TIMES_S, Route, Scene
-from hybridplan.scoring.agents import AgentTracks, Forecaster, make_forecaster, tracks_from_futures
+from hybridplan.scoring.agents import AgentTracks, tracks_from_futures
+from hybridplan.scoring.cache import IdentityCache
 from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCollisionChecker
 from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
-from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags, box_corners
+from hybridplan.scoring.forecast import Forecaster, make_forecaster, merge_forecast
+from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
-from hybridplan.scoring.proposals import Proposals, build_proposals, red_light_stops
-from hybridplan.sim.simulate import InitialState, SimulatedStates, initial_state_at, simulate_plans
+from hybridplan.scoring.proposals import ReferenceProposals, build_proposals, red_light_stops
+from hybridplan.scoring.robust import judged_tracks
+from hybridplan.sim.simulate import N_STATES, InitialState, SimulatedStates, initial_state_at, simulate_plans
 
 Mode = Literal["eval", "rank"]
-MULTIPLICATIVE = ("nc", "dac", "ddc", "tlc")
-WEIGHTED = ("ep", "ttc", "lk", "hc", "ec")
-HUMAN_FILTERED = ("nc", "dac", "ddc", "tlc", "ttc", "lk")
-"""What NAVSIM's human filter can mask: it scores the human future alone (so its EP is
-self-normalised, never 0) and without its past (so its HC is always 1), and never EC."""
 MAX_ABS_COORD_M = 1e4
 """Plans with a coordinate beyond this are treated like non-finite ones (invalid)."""
 
@@ -82,12 +82,13 @@ class ScoreTable:
         return int(np.argmax(self.epdms))
 
     def row(self, k: int) -> dict[str, float]:
-        return {m: float(getattr(self, m)[k]) for m in (*MULTIPLICATIVE, *WEIGHTED, "epdms")}
+        return {str(m): float(getattr(self, m)[k]) for m in (*GATES, *WEIGHTED, EPDMS)}
 
 
 def aggregate(metrics: Mapping[str, np.ndarray], weights, with_ec: bool = True) -> np.ndarray:
     """EPDMS = NC·DAC·DDC·TLC × weighted mean of EP, TTC, LK, HC and, `with_ec`, EC."""
-    mult = metrics["nc"] * metrics["dac"] * metrics["ddc"] * metrics["tlc"]
+    nc, dac, ddc, tlc = (metrics[m] for m in GATES)
+    mult = nc * dac * ddc * tlc
     w = {m: getattr(weights, m) for m in WEIGHTED if with_ec or m != "ec"}
     total = sum(w.values())
     if total <= 0:
@@ -102,10 +103,10 @@ def apply_human_filter(table: ScoreTable, human: ScoreTable, weights) -> ScoreTa
     updates = {}
     for m in HUMAN_FILTERED:
         if float(human.metric(m)[0]) == 0.0:
-            updates[m] = np.where(table.valid, 1.0, 0.0)
+            updates[str(m)] = np.where(table.valid, 1.0, 0.0)
     if not updates:
         return table
-    merged = {m: updates.get(m, table.metric(m)) for m in (*MULTIPLICATIVE, *WEIGHTED)}
+    merged = {m: updates.get(m, table.metric(m)) for m in (*GATES, *WEIGHTED)}
     epdms = np.where(table.valid, aggregate(merged, weights, table.ec_available), 0.0)
     return replace(table, **updates, epdms=epdms)
 
@@ -118,6 +119,9 @@ class SceneContext:
     geom: MapGeometry
     route: RouteGeometry
     tracks: AgentTracks
+    """What NC and TTC judge against: the recorded agents (eval), the kept hypotheses (rank)."""
+    likely_tracks: AgentTracks
+    """Each observed agent's most likely forecast: the reference proposals' IDM leaders."""
     agent_objects: list
     lights: LightAreas
     red_steps: np.ndarray
@@ -129,7 +133,7 @@ class SceneContext:
     """Box centre to rear axle, where NAVSIM measures ahead / behind from."""
     history_xy_m: np.ndarray
     history_heading_rad: np.ndarray
-    proposals: Proposals
+    proposals: ReferenceProposals
     reference_progress_m: float | None = None
     """Largest progress × NC·DAC·DDC·TLC over the reference proposals, once scored."""
 
@@ -161,7 +165,7 @@ def straight_route(length_m: float) -> Route:
 
 
 class EPDMScorer:
-    """`EPDMScorer(config, mode).score(scene, trajectories (K, 8, 3), previous=None) -> ScoreTable`."""
+    """`EPDMScorer(config, mode).score(scene, trajectories (K, 8, 3), previous=None, forecast=None) -> ScoreTable`."""
 
     def __init__(self, config: ScoringConfig | str | Path | Mapping | None = None, mode: Mode = "eval",
                  forecaster: Forecaster | None = None, collision_checker=None, cache_size: int = 8):
@@ -172,78 +176,98 @@ class EPDMScorer:
         self.forecaster = forecaster or make_forecaster(self.config.forecast)
         self.checker = collision_checker or FclCollisionChecker(self.config.collision, self.config.ttc,
                                                                 self.config.sim.dt_s)
-        self._cache: OrderedDict = OrderedDict()
-        self._cache_size = cache_size
+        self._contexts: IdentityCache[SceneContext] = IdentityCache(cache_size)
 
     # ------------------------------------------------------------------ per-scene context
-    def context(self, scene: Scene) -> SceneContext:
+    def context(self, scene: Scene, forecast: AgentTracks | None = None) -> SceneContext:
         """The cached per-scene geometry for this scorer's mode (built on first use).
 
-        Keyed by every scene field the context reads: the identity of the map, agents, ego and (eval)
-        truth, and the command and speed limit by value, so a copy made with `dataclasses.replace`
-        that changes any of them gets its own context."""
-        truth = scene.truth if self.mode == "eval" else None
-        parts = (scene.map, scene.agents, scene.ego, truth)
-        key = (*(id(x) for x in parts), int(scene.command), float(scene.speed_limit_mps))
-        hit = self._cache.get(key)
-        if hit is not None and all(a is b for a, b in zip(hit[0], parts)):
-            self._cache.move_to_end(key)
-            return hit[1]
-        ctx = self._build_context(scene)
-        self._cache[key] = (parts, ctx)
-        if len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return ctx
+        `forecast` (rank mode only): agent futures that replace the configured forecaster's for the
+        agents they cover (`AgentTracks` whose `agent_index` are rows of `scene.agents`, 41 steps at
+        0.1 s from t0, several rows per agent allowed, e.g. `agents.tracks_from_modes`); every other
+        agent keeps the configured forecaster's future, and the robust rule applies to all.
 
-    def _build_context(self, scene: Scene) -> SceneContext:
+        Keyed by every input the context reads: the identity of the map, agents, ego, forecast and
+        (eval) truth, and the command and speed limit by value, so a copy made with
+        `dataclasses.replace` that changes any of them gets its own context."""
+        if forecast is not None and self.mode != "rank":
+            raise ValueError("forecast: only rank mode takes forecasts (eval scores against the recorded futures)")
+        truth = scene.truth if self.mode == "eval" else None
+        return self._contexts.get((scene.map, scene.agents, scene.ego, truth, forecast),
+                                  lambda: self._build_context(scene, forecast),
+                                  (int(scene.command), float(scene.speed_limit_mps)))
+
+    def clear_cache(self) -> None:
+        """Drop every cached scene context (benchmarks time the cold path with it)."""
+        self._contexts.clear()
+
+    def _build_context(self, scene: Scene, forecast: AgentTracks | None) -> SceneContext:
         cfg = self.config
+        dt = cfg.sim.dt_s
+        # 1. the map's lane areas, the route (the truth's in eval, from the command in rank), the start
         geom = MapGeometry(scene.map, cfg.area.map_edge_extension_m)
-        # eval gets no map: the reference proposals keep constant-velocity leaders there
-        if self.mode == "rank" and geom.lanes:
-            forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s, map_data=scene.map,
-                                                lane_index=geom.lane_index)
-        else:
-            forecast = self.forecaster.forecast(scene.agents, 41, cfg.sim.dt_s)
-        if self.mode == "eval":
-            route = scene.require_truth().route
-            tracks = tracks_from_futures(*scene.recorded_agents())
-        else:
-            route = None
-            if geom.lanes:
-                route = route_from_command(geom.lanes_by_id, geom.lane_index, np.zeros(2), 0.0, scene.command,
-                                           cfg.route.command_route_min_length_m)
-            route = route or straight_route(cfg.route.fallback_length_m)
-            tracks = forecast
-        route_geom = RouteGeometry(geom, route)
+        route = RouteGeometry(geom, self._route(scene, geom))
         start = initial_state_at(scene.ego, -1)
-        hist_xy, hist_h = history_poses(scene.ego, cfg.sim.dt_s, start.yaw_rate_radps)
-        lights = light_areas(scene, geom, route_geom, cfg.lights)
-        # the reference proposals stop for what PDM-Closed knows at t0, in both modes
-        front_s = float(route_geom.project(np.asarray(start.xy_m)[None])[0]) + scene.ego.length_m / 2
-        stops = red_light_stops(lights, red_known_at_t0(scene, lights, route_geom, cfg.lights), front_s)
-        proposals = build_proposals(route_geom, start, scene.ego.length_m, scene.ego.width_m, scene.speed_limit_mps,
-                                    forecast, stops, cfg.reference, cfg.sim.dt_s)
+        start_s = float(route.project(np.asarray(start.xy_m)[None])[0])
+        # 2. agents: the IDM leaders of the reference proposals, and what NC and TTC judge against
+        likely, tracks = self._agent_tracks(scene, geom, route, start, start_s, forecast)
+        # 3. traffic lights: their areas, the red steps, and the stops PDM-Closed knows at t0
+        lights = light_areas(scene, geom, route, cfg.lights)
+        stops = red_light_stops(lights, red_known_at_t0(scene, lights, route, cfg.lights),
+                                start_s + scene.ego.length_m / 2)
+        # 4. the reference proposals (the EP normaliser is scored with the first candidates)
+        proposals = build_proposals(route, start, scene.ego.length_m, scene.ego.width_m, scene.speed_limit_mps,
+                                    likely, stops, cfg.reference, dt)
+        # 5. the ego's history for HC, and the agents' FCL boxes
+        hist_xy, hist_h = history_poses(scene.ego, dt, start.yaw_rate_radps)
         objects = FclCollisionChecker.agent_objects(tracks) if isinstance(self.checker, FclCollisionChecker) else None
         return SceneContext(
-            mode=self.mode, geom=geom, route=route_geom, tracks=tracks, agent_objects=objects, lights=lights,
-            red_steps=red_steps(scene, lights, route_geom, cfg.lights, self.mode), start=start,
+            mode=self.mode, geom=geom, route=route, tracks=tracks, likely_tracks=likely, agent_objects=objects,
+            lights=lights, red_steps=red_steps(scene, lights, route, cfg.lights, self.mode), start=start,
             ego_length_m=scene.ego.length_m, ego_width_m=scene.ego.width_m,
             rear_axle_offset_m=cfg.sim.vehicle.rear_axle_to_center_per_length * scene.ego.length_m,
             history_xy_m=hist_xy, history_heading_rad=hist_h, proposals=proposals)
 
+    def _route(self, scene: Scene, geom: MapGeometry) -> Route:
+        if self.mode == "eval":
+            return scene.require_truth().route
+        route = None
+        if geom.lanes:
+            route = route_from_command(geom.lanes_by_id, geom.lane_index, np.zeros(2), 0.0, scene.command,
+                                       self.config.route.command_route_min_length_m)
+        return route or straight_route(self.config.route.fallback_length_m)
+
+    def _agent_tracks(self, scene: Scene, geom: MapGeometry, route: RouteGeometry, start: InitialState,
+                      start_s: float, forecast: AgentTracks | None) -> tuple[AgentTracks, AgentTracks]:
+        """(most likely future of each observed agent, the rows NC and TTC judge against)."""
+        cfg = self.config
+        n_steps, dt = N_STATES, cfg.sim.dt_s
+        if self.mode == "eval":
+            # no map: the reference proposals keep constant-velocity leaders (eval does not depend on the forecaster)
+            return self.forecaster.forecast(scene.agents, n_steps, dt), tracks_from_futures(*scene.recorded_agents())
+        if geom.lanes:
+            rule = self.forecaster.forecast(scene.agents, n_steps, dt, map_data=scene.map, lane_index=geom.lane_index)
+        else:
+            rule = self.forecaster.forecast(scene.agents, n_steps, dt)
+        futures = rule if forecast is None else merge_forecast(rule, forecast, len(scene.agents))
+        reach_m = max(start.speed_mps, scene.speed_limit_mps) * (n_steps - 1) * dt + scene.ego.length_m
+        return futures.most_likely(), judged_tracks(futures, route, start_s, reach_m, cfg.robust, dt)
+
     # ------------------------------------------------------------------ scoring
-    def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None) -> ScoreTable:
+    def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,
+              forecast: AgentTracks | None = None) -> ScoreTable:
         """Score K plans (K, 8, 3) of box-centre poses in the ego frame at t0.
 
         `previous` is the plan made 0.5 s earlier, (8, 3) in this scene's ego frame, for EC;
         without it EC reads 1 and EPDMS leaves EC's weight out (`ScoreTable.ec_available`).
+        `forecast` (rank mode): per-scene agent futures over the configured forecaster's (`context`).
         """
         plans = np.asarray(trajectories, dtype=np.float64)
         if plans.ndim == 2:
             plans = plans[None]
         if plans.ndim != 3 or plans.shape[1:] != (len(FUTURE_TIMES_S), 3):
             raise ValueError(f"trajectories: expected shape (K, 8, 3), got {np.shape(trajectories)}")
-        ctx = self.context(scene)
+        ctx = self.context(scene, forecast)
         valid = np.all(np.isfinite(plans), axis=(1, 2)) & np.all(np.abs(np.nan_to_num(plans)) < MAX_ABS_COORD_M,
                                                                   axis=(1, 2))
         safe = np.where(valid[:, None, None], plans, ctx.proposals.poses_xyh[:1])
@@ -280,9 +304,10 @@ class EPDMScorer:
         table = self.score(scene, trajectories, previous)
         return apply_human_filter(table, human, self.config.weights), human
 
-    def collision_inputs(self, scene: Scene, trajectories: np.ndarray) -> CollisionInputs:
+    def collision_inputs(self, scene: Scene, trajectories: np.ndarray,
+                         forecast: AgentTracks | None = None) -> CollisionInputs:
         """What the collision checker sees for these (finite) plans: for comparing checkers."""
-        ctx = self.context(scene)
+        ctx = self.context(scene, forecast)
         states, corners, flags = self._states_and_flags(ctx, np.asarray(trajectories, dtype=np.float64))
         return self._collision_inputs(ctx, states, flags)
 

@@ -119,7 +119,7 @@ def test_history_operator_equals_cubic_spline():
 def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
     """The compiled point-in-lane test is shapely's `contains` (a point on an edge is outside), and
     the tolerance test is `dwithin`, on simulated boxes, random points, and points on the lane edges."""
-    from hybridplan.scoring.geometry import box_corners
+    from hybridplan.geometry import box_corners
     rng = np.random.default_rng(8)
     scorer = EPDMScorer(mode="eval")
     tested = on_edges = 0

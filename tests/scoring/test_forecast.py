@@ -10,9 +10,8 @@ from hybridplan.data.synthetic import (LANE_WIDTH_M, all_scenes, curve, lane_fro
 from hybridplan.lanegraph import LaneIndex, build_route, project
 from hybridplan.scene import Agents, AgentType, MapData
 from hybridplan.scoring import EPDMScorer, load_scoring_config
-from hybridplan.scoring.agents import ConstantVelocityForecaster, make_forecaster
 from hybridplan.scoring.config import ForecastConfig
-from hybridplan.scoring.forecast import LaneFollowingForecaster
+from hybridplan.scoring.forecast import ConstantVelocityForecaster, LaneFollowingForecaster, make_forecaster
 
 T = np.arange(41) * 0.1
 CV = ConstantVelocityForecaster()
@@ -149,7 +148,7 @@ def test_lane_index_is_reused_and_results_match():
     a = f.forecast(agents, 41, 0.1, map_data=scene.map)
     b = f.forecast(agents, 41, 0.1, lane_index=LaneIndex(scene.map.lanes))
     assert_same_tracks(a, b)
-    assert f._indices.get(scene.map, LaneIndex) is f._indices.get(scene.map, LaneIndex)
+    assert f._indices.get((scene.map,), lambda: None) is f._indices.get((scene.map,), lambda: None) is not None
 
 
 def test_config_selects_the_forecaster_and_its_thresholds():

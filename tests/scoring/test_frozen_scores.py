@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hybridplan.scoring import EPDMScorer
+from hybridplan.scoring import EPDMScorer, load_scoring_config
 
 from frozen_scores import FIXTURE, METRICS, load, table_values
 
@@ -15,13 +15,19 @@ def cases():
     return load()
 
 
+ONE_FUTURE_PER_AGENT = {"rank": ["robust.brake_lead.enabled=false"], "eval": []}
+"""What the scorer judged before the robust rule: the forecaster's single future per agent (the rule keeps
+every row of a single-hypothesis forecast; the braking lead is the one addition)."""
+
+
 @pytest.mark.parametrize("mode", ["rank", "eval"])
 def test_scores_equal_the_frozen_ones_bit_for_bit(cases, mode):
     compared = 0
+    config = load_scoring_config(overrides=ONE_FUTURE_PER_AGENT[mode])
     for case in cases:
         scene = case["scene"].observation() if mode == "rank" else case["scene"]
         want = case["expected"]
-        scorer = EPDMScorer(mode=mode)
+        scorer = EPDMScorer(config, mode=mode)
         for when in ("cold", "warm"):
             got = table_values(scorer.score(scene, case["plans"], previous=case["previous"]))
             for m in METRICS:
@@ -31,6 +37,14 @@ def test_scores_equal_the_frozen_ones_bit_for_bit(cases, mode):
         np.testing.assert_array_equal(scorer.context(scene).proposals.poses_xyh, want[f"{mode}_proposals_xyh"],
                                       err_msg=f"{scene.scene_id} {mode} proposals")
     assert len(cases) >= 20 and compared >= 20 * 2 * 35 * len(METRICS)
+
+
+def test_robust_rule_off_gives_the_frozen_rank_scores(cases):
+    scorer = EPDMScorer(load_scoring_config(overrides=["robust.enabled=false"]), mode="rank")
+    for case in cases[::3]:
+        got = table_values(scorer.score(case["scene"].observation(), case["plans"], previous=case["previous"]))
+        for m in METRICS:
+            np.testing.assert_array_equal(got[m], case["expected"]["rank_cold"][m], err_msg=m)
 
 
 def test_the_frozen_scenes_hold_collisions_ttc_hits_and_red_lights(cases):

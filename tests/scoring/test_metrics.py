@@ -38,7 +38,8 @@ def test_static_object_collision_scores_half(scorer):
 
 
 def test_one_corner_off_the_road_fails_dac(scorer):
-    from hybridplan.scoring.geometry import area_flags, box_corners
+    from hybridplan.geometry import box_corners
+    from hybridplan.scoring.geometry import area_flags
     scene = straight_road(n_lanes=1)
     ctx = scorer.context(scene)
     # a box yawed so that only its front-right corner crosses the right road edge (y = -1.75)

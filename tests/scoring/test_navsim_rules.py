@@ -14,7 +14,7 @@ from hybridplan.scoring.collision import (CollisionInputs, CollisionType, classi
 from hybridplan.scoring.comfort import extended_comfort_series, two_frame_comfort
 from hybridplan.scoring.config import CollisionConfig, ExtendedComfortConfig, TTCConfig
 from hybridplan.scoring.geometry import map_edge_starts
-from hybridplan.scoring.scorer import HUMAN_FILTERED
+from hybridplan.metrics import HUMAN_FILTERED
 from hybridplan.sim.simulate import SimulatedStates
 
 from scoring_helpers import braking_plan, constant_speed_plan

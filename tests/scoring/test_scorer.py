@@ -40,12 +40,13 @@ def test_eval_mode_needs_truth(scorer):
         scorer.score(straight_road().observation(), constant_speed_plan(10.0)[None])
 
 
-def test_rank_mode_uses_forecasts_not_recorded_futures(rank_scorer, scorer):
+def test_rank_mode_uses_forecasts_not_recorded_futures(scorer):
     from hybridplan.data.synthetic import lead_vehicle_braking
     scene = lead_vehicle_braking(gap_m=15.0, speed_mps=12.0, brake_mps2=-6.0)
     plan = constant_speed_plan(12.0)[None]
     assert scorer.score(scene, plan).nc[0] == 0.0          # the recorded lead brakes into the plan
-    assert rank_scorer.score(scene.observation(), plan).nc[0] == 1.0  # constant velocity: no collision
+    forecast_only = EPDMScorer(load_scoring_config(overrides=["robust.brake_lead.enabled=false"]), mode="rank")
+    assert forecast_only.score(scene.observation(), plan).nc[0] == 1.0  # the lead keeps its speed: no collision
 
 
 def test_nan_and_inf_candidates_score_zero_and_are_invalid(scorer, rank_scorer):
@@ -74,7 +75,7 @@ def test_agent_overlapping_ego_at_t0_is_ignored(scorer, rank_scorer):
     scene = straight_road(agents=[AgentSpec((1.0, 0.3), speed_mps=10.0)])
     for s, sc in ((scene, scorer), (scene.observation(), rank_scorer)):
         table = sc.score(s, constant_speed_plan(10.0)[None])
-        assert table.collisions.ignored_agents.tolist() == [True]
+        assert table.collisions.ignored_agents.all()      # every row of the agent (rank: its braking lead too)
         assert table.nc[0] == 1.0
 
 

@@ -1,0 +1,78 @@
+"""Robust rank-mode safety: the agent rows NC and TTC judge a candidate against (`robust` in the config).
+
+Where the forecast is uncertain a candidate is judged against more than one future per agent:
+- the forecast's modes: every row at least `min_probability` likely, and each agent's most likely row;
+- a braking lead (`brake_lead`): each moving vehicle ahead on the ego's route, its most likely path
+  re-timed to decelerate at `decel_mps2` to a stop (never faster than that path).
+
+Rule: a candidate's NC and TTC are the **worst over the kept hypotheses**, each agent's futures
+taken independently. NC and TTC are gates of a safety check: a plan that rear-ends the lead in a
+future the forecast itself calls plausible is not safe, whatever the other futures do, and the
+model's mode probabilities are not calibrated well enough to trade a collision against its
+likelihood (an expectation would let a plan that collides in a 30 % future beat one that brakes).
+The threshold decides what is plausible. The worst case over every combination of the agents'
+futures is exactly the checker run over all kept rows as if they were agents (NC is a minimum
+over agents, TTC an "any" over agents, and NAVSIM's per-agent rules, ignoring an agent after its
+first collision or after an uncounted TTC hit, apply per row, i.e. per hypothesis), so nothing
+is enumerated. Eval mode never comes here (recorded futures).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hybridplan.scene import AgentType, wrap_angle
+from hybridplan.scoring.agents import AgentTracks
+from hybridplan.scoring.config import BrakeLeadConfig, RobustConfig
+from hybridplan.scoring.geometry import RouteGeometry
+
+VEHICLES = np.array([int(t) for t in (AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.MOTORCYCLE,
+                                      AgentType.BICYCLE)])
+"""Road users that can lead the ego in its lane and brake (pedestrians and static objects do not)."""
+
+
+def judged_tracks(tracks: AgentTracks, route: RouteGeometry, ego_s_m: float, reach_m: float, cfg: RobustConfig,
+                  dt_s: float) -> AgentTracks:
+    """The rows NC and TTC are judged against: `tracks` itself where nothing is added or dropped."""
+    if not cfg.enabled:
+        return tracks.most_likely()
+    keep = tracks.most_likely_rows | (tracks.probability >= cfg.min_probability)
+    kept = tracks if keep.all() else tracks.subset(keep)
+    if not cfg.brake_lead.enabled:
+        return kept
+    leads = braking_leads(tracks.most_likely(), route, ego_s_m, reach_m, cfg.brake_lead, dt_s)
+    return kept.concat(leads) if len(leads) else kept
+
+
+def braking_leads(likely: AgentTracks, route: RouteGeometry, ego_s_m: float, reach_m: float, cfg: BrakeLeadConfig,
+                  dt_s: float) -> AgentTracks:
+    """Braking-lead rows (probability 0: a constructed worst case, not a forecast mode) of the vehicles
+    of `likely` (one row per agent) that are faster than `min_speed_mps` at t0, ahead of the ego centre
+    along the route by at most `reach_m`, within `max_lateral_offset_m` of its centerline and heading
+    within `max_heading_diff_rad` of its direction."""
+    rows = np.flatnonzero(np.isin(likely.type, VEHICLES) & likely.valid[:, 0]
+                          & (likely.speed_mps[:, 0] > cfg.min_speed_mps))
+    if len(rows):
+        s, d, tangent = route.locate(likely.xy_m[rows, 0])
+        along = np.abs(wrap_angle(likely.heading_rad[rows, 0] - tangent)) <= cfg.max_heading_diff_rad
+        rows = rows[along & (s > ego_s_m) & (s - ego_s_m <= reach_m) & (d <= cfg.max_lateral_offset_m)]
+    lead = likely.subset(rows)
+    if not len(rows):
+        return lead
+    n_steps = lead.xy_m.shape[1]
+    time = np.arange(n_steps) * dt_s
+    v0 = lead.speed_mps[:, 0]
+    tt = np.minimum(time[None], (v0 / cfg.decel_mps2)[:, None])
+    path_s = np.concatenate([np.zeros((len(lead), 1)),
+                             np.cumsum(np.linalg.norm(np.diff(lead.xy_m, axis=1), axis=-1), axis=1)], axis=1)
+    s_brake = np.minimum(v0[:, None] * tt - 0.5 * cfg.decel_mps2 * tt * tt, path_s)
+    xy = np.empty_like(lead.xy_m)
+    heading = np.empty_like(lead.heading_rad)
+    for r in range(len(lead)):
+        unwrapped = np.unwrap(lead.heading_rad[r])
+        xy[r, :, 0] = np.interp(s_brake[r], path_s[r], lead.xy_m[r, :, 0])
+        xy[r, :, 1] = np.interp(s_brake[r], path_s[r], lead.xy_m[r, :, 1])
+        heading[r] = wrap_angle(np.interp(s_brake[r], path_s[r], unwrapped))
+    speed = np.concatenate([v0[:, None], np.diff(s_brake, axis=1) / dt_s], axis=1)
+    return AgentTracks(lead.type, lead.length_m, lead.width_m, xy, heading, speed, lead.valid, lead.agent_index,
+                       np.zeros(len(lead)))
