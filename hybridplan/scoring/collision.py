@@ -18,6 +18,7 @@ import fcl
 import numpy as np
 from numba import njit
 
+from hybridplan.scene import wrap_angle
 from hybridplan.scoring.agents import ROAD_USERS, AgentTracks
 from hybridplan.scoring.config import CollisionConfig, TTCConfig
 
@@ -62,8 +63,7 @@ class CollisionResult:
 def _angle_to(ego_xy, ego_heading, agent_xy) -> np.ndarray:
     """Unsigned angle (deg) between the ego heading and the vector from the ego centre to the agent centre."""
     d = agent_xy - ego_xy
-    ang = np.arctan2(d[..., 1], d[..., 0]) - ego_heading
-    return np.degrees(np.abs((ang + np.pi) % (2 * np.pi) - np.pi))
+    return np.degrees(np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - ego_heading)))
 
 
 def segment_hits_box(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, heading: float, length: float,

@@ -11,8 +11,9 @@ constant-velocity forecast.
 
 All agents are handled with a handful of array operations over one flat table of the map's
 centerline points (built once per `LaneIndex`): one STRtree query for the containing lanes, one
-padded projection of the agents onto their candidate centerlines, and one `searchsorted` over the
-concatenated successor chains for all agents and steps.
+compiled projection of the agents onto their candidate centerlines (`hybridplan.geometry
+.locate_on_polylines`, which the route uses too), and one `searchsorted` over the concatenated
+successor chains for all agents and steps.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 import shapely
 
+from hybridplan.geometry import locate_on_polylines
 from hybridplan.lanegraph import LaneIndex
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Agents, MapData, wrap_angle
 from hybridplan.scoring.agents import AgentTracks, tracks_from_states
@@ -152,22 +154,14 @@ class LaneFollowingForecaster:
         p_idx, g_idx = index.tree.query(shapely.points(xy[moving]), predicate="intersects")
         if not len(p_idx):
             return None
-        # project each (agent, containing lane) pair onto all segments of that lane's centerline
-        n_seg = table.n_seg[g_idx]
-        k = np.arange(int(n_seg.max()))
-        seg = table.seg_start[g_idx][:, None] + np.minimum(k[None, :], n_seg[:, None] - 1)
-        a, ab, l2 = table.pts[seg], table.seg_vec[seg], table.seg_len2[seg]
+        # each (agent, containing lane) pair on that lane's centerline: arclength, closest segment
         pt = xy[moving][p_idx]
-        tt = np.clip(np.einsum("pkd,pkd->pk", pt[:, None, :] - a, ab) / np.maximum(l2, 1e-12), 0.0, 1.0)
-        closest = a + tt[..., None] * ab
-        dist = np.linalg.norm(pt[:, None, :] - closest, axis=-1)
-        j = np.argmin(np.where(k[None, :] < n_seg[:, None], dist, np.inf), axis=1)
-        r = np.arange(len(p_idx))
-        sj = seg[r, j]
-        s = table.cum[sj] - table.cum[table.pt_start[g_idx]] + tt[r, j] * np.sqrt(l2[r, j])
-        d = ab[r, j]
+        _, _, sj = locate_on_polylines(table.pts, table.pt_start, table.n_seg, pt, g_idx)
+        a, d, l2 = table.pts[sj], table.seg_vec[sj], table.seg_len2[sj]
+        tt = np.clip(np.sum((pt - a) * d, axis=1) / np.maximum(l2, 1e-12), 0.0, 1.0)
+        s = table.cum[sj] - table.cum[table.pt_start[g_idx]] + tt * np.sqrt(l2)
         u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        off = pt - closest[r, j]
+        off = pt - (a + tt[:, None] * d)
         lateral = u[:, 0] * off[:, 1] - u[:, 1] * off[:, 0]
         dh = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - heading[moving][p_idx]))
         # per agent the best aligned lane (as LaneIndex.best_lane), within the heading tolerance
@@ -238,8 +232,7 @@ class _LaneTable:
         self.pts = np.vstack([lane.center_xy_m for lane in lanes]).astype(np.float64)
         self.pt_start = np.concatenate([[0], np.cumsum(n_pts)[:-1]])
         self.n_seg = n_pts - 1
-        self.seg_start = self.pt_start                       # segment i runs from point i to point i + 1
-        vec = np.diff(self.pts, axis=0, append=self.pts[-1:])
+        vec = np.diff(self.pts, axis=0, append=self.pts[-1:])  # segment i runs from point i to point i + 1
         self.seg_vec = vec
         self.seg_len2 = (vec * vec).sum(1)
         seg_len = np.sqrt(self.seg_len2)

@@ -178,7 +178,7 @@ class BatchLQR:
         dx = x_m - self._ref_x[step]
         dy = y_m - self._ref_y[step]
         lat0 = self._cos_h[step] * dy - self._sin_h[step] * dx
-        head0 = (heading_rad - self._ref_h[step] + np.pi) % (2 * np.pi) - np.pi
+        head0 = wrap_angle(heading_rad - self._ref_h[step])
         al = dt * speed_mps
         be = (dt * dt) * accel
         aa, ab, bb = al * al, al * be, be * be
@@ -191,7 +191,7 @@ class BatchLQR:
         # final lateral state = c + b * u for a steering rate u held over the horizon
         steer_wb = steering_rad / wb
         c_lat = lat0 + head0 * s1 + steer_wb * t1 - tk
-        c_head = (head0 + steer_wb * s1 - skap + np.pi) % (2 * np.pi) - np.pi
+        c_head = wrap_angle(head0 + steer_wb * s1 - skap)
         b_lat = (dt / wb) * t2
         b_head = (dt / wb) * s2
         b_steer = h * dt
@@ -228,7 +228,7 @@ def _rollout_kernel(state0, per_step, consts, n_states):
             dx = x - per_step[1, t, k]
             dy = y - per_step[2, t, k]
             lat0 = per_step[4, t, k] * dy - per_step[5, t, k] * dx
-            head0 = (heading - per_step[3, t, k] + pi) % two_pi - pi
+            head0 = (heading - per_step[3, t, k] + pi) % two_pi - pi        # wrap_angle, written out for numba
             al = dt * speed
             be = (dt * dt) * accel
             aa, ab, bb = al * al, al * be, be * be

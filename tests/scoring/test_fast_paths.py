@@ -146,3 +146,22 @@ def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
         tested += len(pts)
         on_edges += int((shapely.distance(shapely.union_all(geom.polygons).boundary, shapely.points(edge_pts)) == 0).sum())
     assert tested > 50_000 and on_edges > 1_000
+
+
+def test_locate_on_polylines_equals_shapely_on_each_polyline():
+    """One flat table of polylines (repeated points included) located at once: GEOS' arclength and distance."""
+    from hybridplan.geometry import locate_on_polylines
+    rng = np.random.default_rng(9)
+    lines = [np.cumsum(rng.normal(0.0, 5.0, (n, 2)), axis=0) for n in (2, 3, 7, 20)]
+    lines[2][3] = lines[2][2]                                  # a zero-length segment
+    first = np.cumsum([0] + [len(line) for line in lines[:-1]])
+    n_seg = np.array([len(line) - 1 for line in lines])
+    pts = rng.normal(0.0, 20.0, (400, 2))
+    which = rng.integers(0, len(lines), len(pts))
+    s, d, seg = locate_on_polylines(np.vstack(lines), first, n_seg, pts, which)
+    for w, line in enumerate(lines):
+        sel = which == w
+        geoms = shapely.points(pts[sel])
+        np.testing.assert_array_equal(s[sel], shapely.line_locate_point(shapely.LineString(line), geoms))
+        np.testing.assert_array_equal(d[sel], shapely.distance(shapely.LineString(line), geoms))
+        assert np.all((seg[sel] >= first[w]) & (seg[sel] < first[w] + n_seg[w]))
