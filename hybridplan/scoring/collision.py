@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from hybridplan.scene import wrap_angle
-from hybridplan.scoring.agents import ROAD_USERS, AgentTracks
+from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import CollisionConfig, TTCConfig
 
 BOX_HEIGHT_M = 100.0
@@ -66,70 +66,67 @@ def _angle_to(ego_xy, ego_heading, agent_xy) -> np.ndarray:
     return np.degrees(np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - ego_heading)))
 
 
-def segment_hits_box(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, heading: float, length: float,
-                     width: float) -> bool:
-    """Whether segment p0-p1 meets the closed box (Liang-Barsky clip in the box frame)."""
+def segment_hits_box(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, heading: np.ndarray, length: np.ndarray,
+                     width: np.ndarray) -> np.ndarray:
+    """Whether segments p0-p1 (M, 2) meet the closed boxes (M,): a Liang-Barsky clip in each box's frame."""
     c, s = np.cos(heading), np.sin(heading)
-    rot = np.array([[c, s], [-s, c]])
-    a = rot @ (p0 - centre)
-    b = rot @ (p1 - centre)
-    d = b - a
-    t0, t1 = 0.0, 1.0
-    for axis, half in ((0, length / 2.0), (1, width / 2.0)):
-        for sign in (-1.0, 1.0):
-            p = sign * d[axis]
-            q = half - sign * a[axis]
-            if p == 0.0:
-                if q < 0:
-                    return False
-                continue
-            r = q / p
-            if p < 0:
-                t0 = max(t0, r)
-            else:
-                t1 = min(t1, r)
-            if t0 > t1:
-                return False
-    return True
+    rot = np.stack([np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)], axis=-2)      # (M, 2, 2)
+    a = (rot @ (p0 - centre)[..., None])[..., 0]
+    d = (rot @ (p1 - centre)[..., None])[..., 0] - a
+    t0, t1 = np.zeros(len(a)), np.ones(len(a))
+    hit = np.ones(len(a), dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis, half in ((0, length / 2.0), (1, width / 2.0)):
+            for sign in (-1.0, 1.0):
+                p = sign * d[:, axis]
+                q = half - sign * a[:, axis]
+                hit &= (p != 0.0) | (q >= 0)                  # parallel to this edge and outside it
+                r = q / p
+                t0 = np.where(p < 0, np.maximum(t0, r), t0)
+                t1 = np.where(p > 0, np.minimum(t1, r), t1)
+    return hit & (t0 <= t1)
 
 
 def front_bumper(ego_xyh: np.ndarray, length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
-    x, y, h = ego_xyh
+    """The ends (..., 2) of the front edges of ego boxes (..., 3)."""
+    x, y, h = ego_xyh[..., 0], ego_xyh[..., 1], ego_xyh[..., 2]
     c, s = np.cos(h), np.sin(h)
-    f = np.array([x + c * length / 2, y + s * length / 2])
-    n = np.array([-s, c]) * width / 2
+    f = np.stack([x + c * length / 2, y + s * length / 2], axis=-1)
+    n = np.stack([-s, c], axis=-1) * width / 2
     return f + n, f - n
 
 
-def classify(inp: CollisionInputs, k: int, t: int, a: int, cfg: CollisionConfig) -> CollisionType:
-    """NAVSIM's collision type for the first collision of candidate k with agent a at step t (spec order).
+def classify(inp: CollisionInputs, k, t, a, cfg: CollisionConfig) -> np.ndarray:
+    """NAVSIM's collision types (`CollisionType` codes) of the first collisions of candidates k with
+    agents a at steps t (index arrays, or scalars), in the spec's order.
 
     As NAVSIM's `get_collision_type`: a stopped track is a static object or an agent whose speed
     at its first recorded step is at most `stopped_agent_speed_mps`; behind is measured from the
     ego's rear axle."""
+    k, t, a = (np.asarray(i, dtype=np.int64) for i in (k, t, a))
+    shape = k.shape
+    k, t, a = k.reshape(-1), t.reshape(-1), a.reshape(-1)
     ag = inp.agents
     ego = inp.ego_xyh[k, t]
-    if inp.ego_speed_mps[k, t] <= cfg.stopped_ego_speed_mps:
-        return CollisionType.STOPPED_EGO
-    if ag.is_static[a] or ag.initial_speed_mps[a] <= cfg.stopped_agent_speed_mps:
-        return CollisionType.STOPPED_TRACK
-    if _angle_to(inp.ego_rear_xy_m[k, t], ego[2], ag.xy_m[a, t]) > cfg.behind_angle_deg:
-        return CollisionType.REAR
     p0, p1 = front_bumper(ego, inp.ego_length_m, inp.ego_width_m)
-    if segment_hits_box(p0, p1, ag.xy_m[a, t], ag.heading_rad[a, t], ag.length_m[a], ag.width_m[a]):
-        return CollisionType.FRONT
-    return CollisionType.LATERAL
+    front = segment_hits_box(p0, p1, ag.xy_m[a, t], ag.heading_rad[a, t], ag.length_m[a], ag.width_m[a])
+    behind = _angle_to(inp.ego_rear_xy_m[k, t], ego[:, 2], ag.xy_m[a, t]) > cfg.behind_angle_deg
+    stopped_track = ag.is_static[a] | (ag.initial_speed_mps[a] <= cfg.stopped_agent_speed_mps)
+    kind = np.select([inp.ego_speed_mps[k, t] <= cfg.stopped_ego_speed_mps, stopped_track, behind, front],
+                     [CollisionType.STOPPED_EGO, CollisionType.STOPPED_TRACK, CollisionType.REAR,
+                      CollisionType.FRONT], CollisionType.LATERAL)
+    return kind.reshape(shape)
 
 
-def is_at_fault(kind: CollisionType, lateral_at_fault: bool) -> bool:
-    return kind in (CollisionType.STOPPED_TRACK, CollisionType.FRONT) or (
-        kind == CollisionType.LATERAL and lateral_at_fault)
+def is_at_fault(kind: np.ndarray, lateral_at_fault: np.ndarray) -> np.ndarray:
+    return np.isin(kind, (CollisionType.STOPPED_TRACK, CollisionType.FRONT)) | (
+        (kind == CollisionType.LATERAL) & lateral_at_fault)
 
 
-def collision_penalty(agent_type: int, cfg: CollisionConfig) -> float:
-    """NC for an at-fault collision with an agent of this type: road users (vulnerable ones
-    included) `at_fault_score`, every other object (unknown types included) `static_object_score`."""
-    return cfg.at_fault_score if agent_type in ROAD_USERS else cfg.static_object_score
+def collision_penalty(is_static: np.ndarray, cfg: CollisionConfig) -> np.ndarray:
+    """NC for an at-fault collision with an agent: road users (vulnerable ones included)
+    `at_fault_score`, every other object (unknown types included) `static_object_score`."""
+    return np.where(is_static, cfg.static_object_score, cfg.at_fault_score)
 
 
 def nc_from_first_collisions(inp: CollisionInputs, first_step: np.ndarray, cfg: CollisionConfig):
@@ -138,13 +135,13 @@ def nc_from_first_collisions(inp: CollisionInputs, first_step: np.ndarray, cfg: 
     kind = np.zeros((k_n, n), dtype=np.int64)
     fault = np.zeros((k_n, n), dtype=bool)
     nc = np.ones(k_n)
-    for k, a in zip(*np.nonzero(first_step >= 0)):
-        t = int(first_step[k, a])
-        kd = classify(inp, int(k), t, int(a), cfg)
-        kind[k, a] = kd
-        if is_at_fault(kd, bool(inp.lateral_at_fault[k, t])):
-            fault[k, a] = True
-            nc[k] = min(nc[k], collision_penalty(int(inp.agents.type[a]), cfg))
+    kk, aa = np.nonzero(first_step >= 0)
+    if len(kk):
+        tt = first_step[kk, aa]
+        kind[kk, aa] = classify(inp, kk, tt, aa, cfg)
+        fault[kk, aa] = is_at_fault(kind[kk, aa], inp.lateral_at_fault[kk, tt])
+        sel = fault[kk, aa]
+        np.minimum.at(nc, kk[sel], collision_penalty(inp.agents.is_static[aa[sel]], cfg))
     return nc, kind, fault
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from numba import njit
 
 from hybridplan.geometry import locate_on_polylines
 from hybridplan.lanegraph import LaneIndex
@@ -133,6 +134,7 @@ class MapGeometry:
         shapely.prepare(geoms)
         bounds = shapely.bounds(geoms).reshape(n, 4)
         self.bounds = np.where(np.isnan(bounds), np.array([np.inf, np.inf, -np.inf, -np.inf]), bounds)
+        self._edges = _EdgeIndex(geoms, self.bounds)
         # a lane, its predecessors and successors count as one lane for MULTIPLE_LANES
         nb = np.eye(n, dtype=np.float32)
         for i, lane in enumerate(self.lanes):
@@ -167,15 +169,18 @@ class MapGeometry:
         pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
         if not len(pts) or not len(self.lanes):
             return np.zeros(0, dtype=np.int64), np.zeros((len(pts), 0), dtype=bool)
-        x, y = pts[:, 0], pts[:, 1]
         near = self.lanes_near(pts.min(0), pts.max(0))
         out = np.zeros((len(pts), len(near)), dtype=bool)
-        b = self.bounds
+        x, y = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        start, idx = _points_in_boxes(x, y, np.ascontiguousarray(self.bounds[near]))
+        inside = self._edges.interior(x, y, near, start, idx)
         for c, j in enumerate(near):
-            x0, y0, x1, y1 = b[j]
-            sel = np.flatnonzero((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1))
-            if len(sel):
-                out[sel, c] = shapely.contains_xy(self.polygons[j], x[sel], y[sel])
+            sel = idx[start[c]:start[c + 1]]
+            got = inside[start[c]:start[c + 1]]
+            out[sel, c] = got == 1
+            unsure = sel[got < 0]
+            if len(unsure):
+                out[unsure, c] = shapely.contains_xy(self.polygons[j], x[unsure], y[unsure])
         return near, out
 
     def membership(self, xy_m: np.ndarray) -> np.ndarray:
@@ -186,19 +191,243 @@ class MapGeometry:
         return out
 
     def near_any_lane(self, xy_m: np.ndarray, tolerance_m: float) -> np.ndarray:
-        """(P,) bool: point p lies within `tolerance_m` of some lane polygon."""
+        """(P,) bool: point p lies within `tolerance_m` of some lane polygon (shapely's `dwithin`)."""
         pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(pts), dtype=bool)
         if not len(pts) or tolerance_m <= 0:
             return out
-        b = self.bounds
-        geoms = shapely.points(pts)
-        for j in self.lanes_near(pts.min(0), pts.max(0), tolerance_m):
-            sel = np.flatnonzero(~out & (pts[:, 0] >= b[j, 0] - tolerance_m) & (pts[:, 0] <= b[j, 2] + tolerance_m)
-                                 & (pts[:, 1] >= b[j, 1] - tolerance_m) & (pts[:, 1] <= b[j, 3] + tolerance_m))
-            if len(sel):
-                out[sel] = shapely.dwithin(self.polygons[j], geoms[sel], tolerance_m)
+        near = self.lanes_near(pts.min(0), pts.max(0), tolerance_m)
+        grown = self.bounds[near] + np.array([-tolerance_m, -tolerance_m, tolerance_m, tolerance_m])
+        x, y = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        start, idx = _points_in_boxes(x, y, np.ascontiguousarray(grown))
+        within = self._edges.within(x, y, near, start, idx, tolerance_m)
+        for c, j in enumerate(near):
+            sel = idx[start[c]:start[c + 1]]
+            got = within[start[c]:start[c + 1]]
+            out[sel[got == 1]] = True
+            unsure = sel[(got < 0) & ~out[sel]]
+            if len(unsure):
+                out[unsure] = shapely.dwithin(self.polygons[j], shapely.points(pts[unsure]), tolerance_m)
         return out
+
+
+@njit(cache=True)
+def _points_in_boxes(x, y, boxes):
+    """Which points lie in each closed box (x0, y0, x1, y1): the points of box j are
+    `index[start[j]:start[j + 1]]`, in increasing order."""
+    n_box, n_pts = boxes.shape[0], x.shape[0]
+    start = np.zeros(n_box + 1, dtype=np.int64)
+    for j in range(n_box):
+        x0, y0, x1, y1 = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
+        count = 0
+        for i in range(n_pts):
+            if x[i] >= x0 and x[i] <= x1 and y[i] >= y0 and y[i] <= y1:
+                count += 1
+        start[j + 1] = start[j] + count
+    index = np.empty(start[n_box], dtype=np.int64)
+    for j in range(n_box):
+        x0, y0, x1, y1 = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
+        w = start[j]
+        for i in range(n_pts):
+            if x[i] >= x0 and x[i] <= x1 and y[i] >= y0 and y[i] <= y1:
+                index[w] = i
+                w += 1
+    return start, index
+
+
+class _EdgeIndex:
+    """The rings' edges of every lane polygon, bucketed by y in slabs, for two compiled tests that give
+    shapely's answers or none: `interior`, GEOS' own point-in-area test (`IndexedPointInAreaLocator`: a
+    ray-crossing count with its orientation filter), and `within`, the distance to the edges against a
+    tolerance. A point either cannot decide is left to shapely."""
+
+    def __init__(self, polygons: np.ndarray, bounds: np.ndarray):
+        parts, part_lane = shapely.get_parts(polygons, return_index=True)
+        rings, ring_part = shapely.get_rings(parts, return_index=True)
+        coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
+        # an edge joins consecutive coordinates of one ring (rings are closed)
+        same = coord_ring[1:] == coord_ring[:-1]
+        self.edges = np.ascontiguousarray(np.concatenate([coords[:-1][same], coords[1:][same]], axis=1))
+        lane = part_lane[ring_part[coord_ring[:-1][same]]] if len(coords) else np.zeros(0, dtype=np.int64)
+        self.slab_first, self.slab_y0, self.slab_h, self.slab_n, self.slab_start, self.slab_edges = _edge_slabs(
+            self.edges, np.ascontiguousarray(lane, dtype=np.int64), np.ascontiguousarray(bounds), len(bounds))
+
+    def interior(self, x: np.ndarray, y: np.ndarray, lanes: np.ndarray, start: np.ndarray,
+                 idx: np.ndarray) -> np.ndarray:
+        """For the points `idx[start[c]:start[c + 1]]` of each lane `lanes[c]`: 1 in its interior,
+        0 on its boundary or outside, -1 undecided."""
+        return _interior(x, y, np.ascontiguousarray(lanes, dtype=np.int64), start, idx, self.edges, self.slab_first,
+                         self.slab_y0, self.slab_h, self.slab_n, self.slab_start, self.slab_edges)
+
+    def within(self, x: np.ndarray, y: np.ndarray, lanes: np.ndarray, start: np.ndarray, idx: np.ndarray,
+               tolerance_m: float) -> np.ndarray:
+        """For the points `idx[start[c]:start[c + 1]]` of each lane `lanes[c]`: 1 within `tolerance_m` of
+        it (inside included), 0 farther, -1 undecided (a distance to its edges within `DISTANCE_SLACK_M`
+        of the tolerance, where rounding could decide, or an undecided inside test)."""
+        return _within(x, y, np.ascontiguousarray(lanes, dtype=np.int64), start, idx, float(tolerance_m), self.edges,
+                       self.slab_first, self.slab_y0, self.slab_h, self.slab_n, self.slab_start, self.slab_edges)
+
+
+DISTANCE_SLACK_M = 1e-9
+"""A distance this close to the tolerance is left to shapely (rounding of ours and GEOS' is ~1e-13 m)."""
+
+
+@njit(cache=True)
+def _within(x, y, lanes, start, idx, tol, edges, slab_first, slab_y0, slab_h, slab_n, slab_start, slab_edges):
+    """`_EdgeIndex.within`: the least distance to the edges of the slabs that the band y ± tolerance meets
+    (every edge that close is listed there), then, beyond the tolerance, the inside test."""
+    out = np.empty(idx.shape[0], dtype=np.int8)
+    reach = tol + DISTANCE_SLACK_M
+    for c in range(lanes.shape[0]):
+        j = lanes[c]
+        for w in range(start[c], start[c + 1]):
+            px, py = x[idx[w]], y[idx[w]]
+            g0 = slab_first[j] + _slab(py - reach, slab_y0[j], slab_h[j], slab_n[j])
+            g1 = slab_first[j] + _slab(py + reach, slab_y0[j], slab_h[j], slab_n[j])
+            best = np.inf
+            for m in range(slab_start[g0], slab_start[g1 + 1]):
+                e = slab_edges[m]
+                best = min(best, _point_to_segment(px, py, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]))
+            if best < tol - DISTANCE_SLACK_M:
+                out[w] = 1
+            elif best > reach:          # farther than the tolerance from the boundary: inside or not at all
+                out[w] = _in_area(px, py, j, edges, slab_first, slab_y0, slab_h, slab_n, slab_start, slab_edges)
+            else:
+                out[w] = -1
+    return out
+
+
+@njit(cache=True, inline="always")
+def _point_to_segment(px, py, ax, ay, bx, by):
+    """Distance from p to segment a-b (GEOS' `Distance::pointToSegment`)."""
+    ux, uy = bx - ax, by - ay
+    len2 = ux * ux + uy * uy
+    dax, day = px - ax, py - ay
+    if len2 == 0.0:
+        return np.sqrt(dax * dax + day * day)
+    r = (dax * ux + day * uy) / len2
+    if r <= 0.0:
+        return np.sqrt(dax * dax + day * day)
+    if r >= 1.0:
+        return np.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
+    return np.abs((-day) * ux - (-dax) * uy) / len2 * np.sqrt(len2)
+
+
+@njit(cache=True)
+def _edge_slabs(edges, lane, bounds, n_lanes):
+    """Per lane, its y range cut into as many slabs as it has edges; each edge listed in every slab its y
+    range meets (so a slab lists every edge whose y range holds a point of the slab)."""
+    n_edges = edges.shape[0]
+    per_lane = np.zeros(n_lanes, dtype=np.int64)
+    for e in range(n_edges):
+        per_lane[lane[e]] += 1
+    slab_n = np.maximum(per_lane, 1)
+    slab_first = np.zeros(n_lanes + 1, dtype=np.int64)
+    for j in range(n_lanes):
+        slab_first[j + 1] = slab_first[j] + slab_n[j]
+    slab_y0 = np.zeros(n_lanes)
+    slab_h = np.zeros(n_lanes)
+    for j in range(n_lanes):
+        if per_lane[j] > 0:
+            slab_y0[j] = bounds[j, 1]
+            slab_h[j] = (bounds[j, 3] - bounds[j, 1]) / slab_n[j]
+    lo = np.empty(n_edges, dtype=np.int64)
+    hi = np.empty(n_edges, dtype=np.int64)
+    counts = np.zeros(slab_first[n_lanes] + 1, dtype=np.int64)
+    for e in range(n_edges):
+        j = lane[e]
+        lo[e] = _slab(min(edges[e, 1], edges[e, 3]), slab_y0[j], slab_h[j], slab_n[j])
+        hi[e] = _slab(max(edges[e, 1], edges[e, 3]), slab_y0[j], slab_h[j], slab_n[j])
+        for s in range(lo[e], hi[e] + 1):
+            counts[slab_first[j] + s + 1] += 1
+    slab_start = np.cumsum(counts)
+    fill = slab_start[:-1].copy()
+    slab_edges = np.empty(slab_start[-1], dtype=np.int64)
+    for e in range(n_edges):
+        j = lane[e]
+        for s in range(lo[e], hi[e] + 1):
+            g = slab_first[j] + s
+            slab_edges[fill[g]] = e
+            fill[g] += 1
+    return slab_first, slab_y0, slab_h, slab_n, slab_start, slab_edges
+
+
+@njit(cache=True, inline="always")
+def _slab(y, y0, h, n):
+    """The slab of y (clipped to the n slabs; monotone in y)."""
+    if h <= 0.0:
+        return 0
+    s = np.floor((y - y0) / h)
+    return int(min(max(s, 0.0), n - 1.0))
+
+
+@njit(cache=True, inline="always")
+def _orientation_filter(ax, ay, bx, by, cx, cy):
+    """GEOS' `orientationIndexFilter`: the sign of the orientation of c against a -> b where double
+    arithmetic decides it (1 left, -1 right, 0 collinear), else 2."""
+    detleft = (ax - cx) * (by - cy)
+    detright = (ay - cy) * (bx - cx)
+    det = detleft - detright
+    if detleft > 0.0:
+        if detright <= 0.0:
+            return _sign(det)
+        detsum = detleft + detright
+    elif detleft < 0.0:
+        if detright >= 0.0:
+            return _sign(det)
+        detsum = -detleft - detright
+    else:
+        return _sign(det)
+    errbound = 1e-15 * detsum
+    if det >= errbound or -det >= errbound:
+        return _sign(det)
+    return 2
+
+
+@njit(cache=True, inline="always")
+def _sign(v):
+    return 1 if v > 0.0 else (-1 if v < 0.0 else 0)
+
+
+@njit(cache=True)
+def _interior(x, y, lanes, start, idx, edges, slab_first, slab_y0, slab_h, slab_n, slab_start, slab_edges):
+    """`_EdgeIndex.interior`."""
+    out = np.empty(idx.shape[0], dtype=np.int8)
+    for c in range(lanes.shape[0]):
+        j = lanes[c]
+        for w in range(start[c], start[c + 1]):
+            out[w] = _in_area(x[idx[w]], y[idx[w]], j, edges, slab_first, slab_y0, slab_h, slab_n, slab_start,
+                              slab_edges)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _in_area(px, py, j, edges, slab_first, slab_y0, slab_h, slab_n, slab_start, slab_edges):
+    """1 if p is in the interior of lane j, 0 on its boundary or outside, -1 undecided: GEOS'
+    `RayCrossingCounter` over the edges of p's slab."""
+    g = slab_first[j] + _slab(py, slab_y0[j], slab_h[j], slab_n[j])
+    crossings, boundary, unsure = 0, False, False
+    for m in range(slab_start[g], slab_start[g + 1]):
+        e = slab_edges[m]
+        x1, y1, x2, y2 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+        if x1 < px and x2 < px:
+            continue
+        if px == x2 and py == y2:
+            boundary = True
+            continue
+        if y1 == py and y2 == py:
+            if min(x1, x2) <= px <= max(x1, x2):
+                boundary = True
+            continue
+        if (y1 > py and y2 <= py) or (y2 > py and y1 <= py):
+            orient = _orientation_filter(x1, y1, x2, y2, px, py)
+            if orient == 2:
+                unsure = True
+            elif orient == 0:
+                boundary = True
+            elif (orient if y2 >= y1 else -orient) == 1:
+                crossings += 1
+    return 0 if boundary else (-1 if unsure else crossings % 2)
 
 
 class RouteGeometry:

@@ -115,6 +115,8 @@ def red_light_entries(areas: LightAreas, red: np.ndarray, corners_xy_m: np.ndarr
     """(K, T) bool: the ego box enters a light's area at a step where that light is red."""
     k, t = corners_xy_m.shape[:2]
     out = np.zeros((k, t), dtype=bool)
+    if not len(areas):
+        return out
     lo, hi = corners_xy_m.min(axis=(0, 1, 2)), corners_xy_m.max(axis=(0, 1, 2))
     live = [j for j in range(len(areas)) if red[j].any() and areas.bounds[j, 0] <= hi[0] and areas.bounds[j, 2] >= lo[0]
             and areas.bounds[j, 1] <= hi[1] and areas.bounds[j, 3] >= lo[1]]

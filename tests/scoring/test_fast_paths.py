@@ -118,11 +118,15 @@ def test_history_operator_equals_cubic_spline():
 
 def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
     """The compiled point-in-lane test is shapely's `contains` (a point on an edge is outside), and
-    the tolerance test is `dwithin`, on simulated boxes, random points, and points on the lane edges."""
+    the tolerance test is `dwithin`, on simulated boxes, random points, points on the lane edges and
+    points about the tolerance away from them; the points the kernels leave undecided (shapely's then)
+    are few but there."""
     from hybridplan.geometry import box_corners
+    from hybridplan.scoring.geometry import _points_in_boxes
     rng = np.random.default_rng(8)
     scorer = EPDMScorer(mode="eval")
     tested = on_edges = 0
+    simulated, hard = [0, 0, 0], [0, 0, 0]          # undecided inside, undecided near, points
     for scene in _scenes(real_scenes, 30):
         ctx = scorer.context(scene)
         geom = ctx.geom
@@ -132,7 +136,11 @@ def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
         corners = box_corners(states.xy_m, states.heading_rad, scene.ego.length_m, scene.ego.width_m)
         edge_pts = np.vstack([np.vstack([lane.left_xy_m, lane.right_xy_m,
                                          0.5 * (lane.left_xy_m[1:] + lane.left_xy_m[:-1])]) for lane in geom.lanes])
-        pts = np.vstack([corners.reshape(-1, 2), states.xy_m.reshape(-1, 2), edge_pts,
+        step = np.vstack([np.diff(lane.left_xy_m, axis=0) for lane in geom.lanes])
+        normal = np.column_stack([-step[:, 1], step[:, 0]]) / np.maximum(np.linalg.norm(step, axis=1), 1e-9)[:, None]
+        mids = np.vstack([0.5 * (lane.left_xy_m[1:] + lane.left_xy_m[:-1]) for lane in geom.lanes])
+        at_tolerance = np.vstack([mids + 0.05 * normal, mids - 0.05 * normal])
+        pts = np.vstack([corners.reshape(-1, 2), states.xy_m.reshape(-1, 2), edge_pts, at_tolerance,
                          rng.normal(0.0, 30.0, (500, 2))])
         member = geom.membership(pts)
         for j, poly in enumerate(geom.polygons):
@@ -143,9 +151,19 @@ def test_lane_membership_and_tolerance_equal_shapely(real_scenes):
             for poly in geom.polygons:
                 plain |= shapely.dwithin(poly, shapely.points(pts), tol)
             np.testing.assert_array_equal(geom.near_any_lane(pts, tol), plain, err_msg=scene.scene_id)
+        n_sim = corners.size // 2 + states.xy_m.size // 2         # the simulated boxes come first in `pts`
+        lanes = np.arange(len(geom.lanes))
+        for part, count in ((slice(None, n_sim), simulated), (slice(n_sim, None), hard)):
+            x, y = np.ascontiguousarray(pts[part, 0]), np.ascontiguousarray(pts[part, 1])
+            start, idx = _points_in_boxes(x, y, np.ascontiguousarray(geom.bounds + [-0.05, -0.05, 0.05, 0.05]))
+            count[0] += int((geom._edges.interior(x, y, lanes, start, idx) < 0).sum())
+            count[1] += int((geom._edges.within(x, y, lanes, start, idx, 0.05) < 0).sum())
+            count[2] += len(x)
         tested += len(pts)
         on_edges += int((shapely.distance(shapely.union_all(geom.polygons).boundary, shapely.points(edge_pts)) == 0).sum())
     assert tested > 50_000 and on_edges > 1_000
+    assert hard[0] > 100 and hard[1] > 100, hard                                    # shapely decides these
+    assert simulated[0] + simulated[1] <= simulated[2] / 1000, simulated             # and hardly any box corner
 
 
 def test_locate_on_polylines_equals_shapely_on_each_polyline():
