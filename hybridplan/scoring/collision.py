@@ -107,19 +107,24 @@ def classify(inp: CollisionInputs, k, t, a, cfg: CollisionConfig) -> np.ndarray:
     shape = k.shape
     k, t, a = k.reshape(-1), t.reshape(-1), a.reshape(-1)
     ag = inp.agents
-    ego = inp.ego_xyh[k, t]
-    p0, p1 = front_bumper(ego, inp.ego_length_m, inp.ego_width_m)
-    front = segment_hits_box(p0, p1, ag.xy_m[a, t], ag.heading_rad[a, t], ag.length_m[a], ag.width_m[a])
-    behind = _angle_to(inp.ego_rear_xy_m[k, t], ego[:, 2], ag.xy_m[a, t]) > cfg.behind_angle_deg
-    stopped_track = ag.is_static[a] | (ag.initial_speed_mps[a] <= cfg.stopped_agent_speed_mps)
-    kind = np.select([inp.ego_speed_mps[k, t] <= cfg.stopped_ego_speed_mps, stopped_track, behind, front],
-                     [CollisionType.STOPPED_EGO, CollisionType.STOPPED_TRACK, CollisionType.REAR,
-                      CollisionType.FRONT], CollisionType.LATERAL)
+    kind = np.full(len(k), int(CollisionType.LATERAL))
+    kind[ag.initial_speed_mps[a] <= cfg.stopped_agent_speed_mps] = CollisionType.STOPPED_TRACK
+    kind[ag.is_static[a]] = CollisionType.STOPPED_TRACK
+    kind[inp.ego_speed_mps[k, t] <= cfg.stopped_ego_speed_mps] = CollisionType.STOPPED_EGO
+    rest = np.flatnonzero(kind == CollisionType.LATERAL)
+    if len(rest):
+        k, t, a = k[rest], t[rest], a[rest]
+        ego = inp.ego_xyh[k, t]
+        behind = _angle_to(inp.ego_rear_xy_m[k, t], ego[:, 2], ag.xy_m[a, t]) > cfg.behind_angle_deg
+        p0, p1 = front_bumper(ego, inp.ego_length_m, inp.ego_width_m)
+        front = segment_hits_box(p0, p1, ag.xy_m[a, t], ag.heading_rad[a, t], ag.length_m[a], ag.width_m[a])
+        kind[rest] = np.where(behind, int(CollisionType.REAR), np.where(front, int(CollisionType.FRONT),
+                                                                        int(CollisionType.LATERAL)))
     return kind.reshape(shape)
 
 
 def is_at_fault(kind: np.ndarray, lateral_at_fault: np.ndarray) -> np.ndarray:
-    return np.isin(kind, (CollisionType.STOPPED_TRACK, CollisionType.FRONT)) | (
+    return (kind == CollisionType.STOPPED_TRACK) | (kind == CollisionType.FRONT) | (
         (kind == CollisionType.LATERAL) & lateral_at_fault)
 
 

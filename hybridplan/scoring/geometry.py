@@ -533,27 +533,71 @@ def area_flags(geom: MapGeometry, route: RouteGeometry, corners_xy_m: np.ndarray
     k, t = centre_xy_m.shape[:2]
     pts = np.concatenate([corners_xy_m, centre_xy_m[:, :, None, :]], axis=2).reshape(-1, 2)
     near, sub = geom.membership_near(pts)
-    member = sub.reshape(k, t, 5, -1)
-    corner_in = member[:, :, :4]
-    centre_in = member[:, :, 4]
-    on_road = corner_in.any(-1)
+    on_road, multiple, oncoming, inter = _box_flags(
+        np.ascontiguousarray(sub.reshape(k * t, 5, sub.shape[1])), np.ascontiguousarray(geom.neighbourhood[near] > 0),
+        route.direction_mask[near], geom.intersection_mask[near])
+    on_road, multiple, oncoming, inter = (a.reshape((k, t) + a.shape[1:]) for a in (on_road, multiple, oncoming, inter))
     off = ~on_road
     if drivable_tolerance_m > 0 and off.any():
         idx = np.nonzero(off)
         off[idx] = ~geom.near_any_lane(corners_xy_m[idx], drivable_tolerance_m)
     non_drivable = off.any(-1)
-    if len(near):
-        # a lane holding the corners is a near lane or one of their predecessors / successors;
-        # a lane next to no near lane holds no on-road corner
-        hood = geom.neighbourhood[near]                                       # (L', n_lanes)
-        cols = np.flatnonzero(hood.any(axis=0))
-        in_hood = (corner_in.astype(np.float32) @ hood[:, cols]) > 0          # (K, T, 4, L'')
-        held = (in_hood | ~on_road[..., None]).all(axis=2)                    # (K, T, L'')
-        multiple = on_road.any(-1) & ~held.any(-1)
-        oncoming = ~(centre_in & route.direction_mask[near]).any(-1)
-        inter = (centre_in & geom.intersection_mask[near]).any(-1)
-    else:
-        multiple = inter = np.zeros((k, t), dtype=bool)
-        oncoming = np.ones((k, t), dtype=bool)
     oncoming &= bool(route.direction_ids)
     return AreaFlags(non_drivable, multiple, oncoming, inter)
+
+
+@njit(cache=True)
+def _box_flags(member, hood, direction, intersection):
+    """Per box (B boxes; `member` (B, 5, L'): its 4 corners and centre in each near lane): which corners
+    are on the road, MULTIPLE_LANES (no lane whose neighbourhood `hood` (L', n_lanes) holds every on-road
+    corner), ONCOMING (the centre in no route-direction lane) and IN_INTERSECTION."""
+    n_box, n_near, n_lanes = member.shape[0], member.shape[2], hood.shape[1]
+    on_road = np.zeros((n_box, 4), dtype=np.bool_)
+    multiple = np.zeros(n_box, dtype=np.bool_)
+    oncoming = np.ones(n_box, dtype=np.bool_)
+    inter = np.zeros(n_box, dtype=np.bool_)
+    holding = np.empty((4, max(n_near, 1)), dtype=np.int64)      # the near lanes holding each corner
+    count = np.zeros(4, dtype=np.int64)
+    for b in range(n_box):
+        first = -1
+        for i in range(4):
+            count[i] = 0
+            for j in range(n_near):
+                if member[b, i, j]:
+                    holding[i, count[i]] = j
+                    count[i] += 1
+            on_road[b, i] = count[i] > 0
+            if on_road[b, i] and first < 0:
+                first = i
+        if first >= 0:
+            # a lane that holds every on-road corner in its neighbourhood neighbours the first one's lanes
+            held = False
+            for m in range(count[first]):
+                for c in range(n_lanes):
+                    if not hood[holding[first, m], c]:
+                        continue
+                    every = True
+                    for i in range(4):
+                        if count[i] == 0:
+                            continue
+                        found = False
+                        for q in range(count[i]):
+                            if hood[holding[i, q], c]:
+                                found = True
+                                break
+                        if not found:
+                            every = False
+                            break
+                    if every:
+                        held = True
+                        break
+                if held:
+                    break
+            multiple[b] = not held
+        for j in range(n_near):
+            if member[b, 4, j]:
+                if direction[j]:
+                    oncoming[b] = False
+                if intersection[j]:
+                    inter[b] = True
+    return on_road, multiple, oncoming, inter
