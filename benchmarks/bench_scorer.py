@@ -1,4 +1,4 @@
-"""Benchmark of the EPDMS scorer: 20 candidates per scene on 200 real scenes.
+"""Benchmark of the EPDMS scorer: 20 candidates per scene on 200 real scenes, and the planner's rank-mode calls.
 
 Times, per scene:
 - cold: the full scorer with FCL collision checks (fresh per-scene context every time, so map and
@@ -6,18 +6,27 @@ Times, per scene:
   and the same scorer with the shapely oracle;
 - warm: a second call on the same scene and candidates (context already built: what a planner pays
   for a re-check), in eval mode and in rank mode (on `scene.observation()`, as the planner calls it);
-- the collision stage alone, FCL versus the oracle, on identical inputs (the decisions must agree).
+- the collision stage alone, FCL versus the oracle, on identical inputs (the decisions must agree);
+- the planner's rank mode (`HybridPlanner.plan`): building the rank context (route, forecasts, the
+  15 PDM proposals), scoring 35 candidates on it (the 20 above and the 15 proposals; the first call
+  also scores the proposals for the EP normaliser), and re-checking one plan; with the robust rule's
+  braking lead (the default) and without it (one future per agent: the scores of the scorer before
+  the robust rule). With `--baseline DIR` (another checkout, e.g. `git worktree add /tmp/base main`)
+  these planner figures are measured for both checkouts in the same run, in child processes that
+  alternate round by round (`--rounds`), so that a shared machine's load falls on both alike.
 Also the fraction of recorded human futures with NC = DAC = 1 (on the 200 scenes, and on the
 whole test split with --human-split: by data origin, tracked by the spec's LQR and replayed
 untracked, and over the futures whose recorded lateral acceleration stays within the HC bound). The last line printed is one JSON object.
 
     .venv/bin/python benchmarks/bench_scorer.py [--cache /tmp/cache] [--scenes 200] [--human-split]
+                                                [--baseline DIR [--rounds 3]]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,12 +34,17 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))   # the checkout's code, not whatever hybridplan is installed
+
+
+def _code_root(argv: list[str]) -> str:
+    """The checkout whose `hybridplan` is imported: `--code DIR` (a baseline's child run), else this one."""
+    return argv[argv.index("--code") + 1] if "--code" in argv else str(ROOT)
+
+
+sys.path.insert(0, _code_root(sys.argv))   # the checkout's code, not whatever hybridplan is installed
 
 from hybridplan.config import default_data_dir  # noqa: E402
-from hybridplan.scoring import EPDMScorer  # noqa: E402
-from hybridplan.scoring.audit import HumanAudit  # noqa: E402
-from hybridplan.scoring.oracle import ShapelyCollisionChecker  # noqa: E402
+from hybridplan.scoring import EPDMScorer, load_scoring_config  # noqa: E402
 
 CANDIDATES = 20
 
@@ -71,15 +85,80 @@ def timed(fn, *args):
     return out, (time.perf_counter() - t) * 1e3
 
 
+def clear(scorer) -> None:
+    """Drop the scorer's scene contexts (a baseline checkout may predate `clear_cache`)."""
+    (scorer.clear_cache if hasattr(scorer, "clear_cache") else scorer._cache.clear)()
+
+
+def planner_rank_times(scenes, plans, overrides: list[str]) -> dict[str, float]:
+    """Median ms per scene of what `HybridPlanner.plan` asks of the rank scorer: the context, the first
+    score of 35 candidates (with the EP normaliser), a one-plan re-check."""
+    config = load_scoring_config(overrides=overrides) if overrides else None
+    rank = EPDMScorer(config, mode="rank", cache_size=1)
+    obs = [s.observation() for s in scenes]
+    rank.score(obs[0], np.concatenate([plans[0], rank.context(obs[0]).proposals.poses_xyh]))   # compile, warm
+    t_ctx, t_score, t_check = [], [], []
+    for o, p in zip(obs, plans):
+        clear(rank)
+        ctx, ms = timed(rank.context, o)
+        t_ctx.append(ms)
+        cands = np.concatenate([p, ctx.proposals.poses_xyh])
+        _, ms = timed(rank.score, o, cands)
+        t_score.append(ms)
+        _, ms = timed(rank.score, o, cands[:1])
+        t_check.append(ms)
+    return {"context_ms": float(np.median(t_ctx)), "score35_ms": float(np.median(t_score)),
+            "recheck_ms": float(np.median(t_check)),
+            "total_ms": float(np.median(np.add(np.add(t_ctx, t_score), t_check)))}
+
+
+PLANNER_VARIANTS = {"robust": [], "one_future": ["robust.brake_lead.enabled=false"]}
+"""The planner figures measured: the default rule, and one future per agent (the old scorer's scores)."""
+
+
+def planner_comparison(args) -> dict:
+    """This checkout's and the baseline's planner figures, in child runs alternating round by round;
+    per side and variant the round with the least total (the least contended) and every round."""
+    sides = {"baseline": args.baseline, "this": str(ROOT)}
+    rounds = {side: [] for side in sides}
+    for _ in range(args.rounds):
+        for side, code in sides.items():
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--planner-only", "--code", code,
+                   "--scenes", str(args.scenes)] + (["--cache", args.cache] if args.cache else [])
+            if side == "baseline":
+                cmd.append("--baseline-child")
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
+            rounds[side].append(json.loads(out))
+    best = {side: {v: min((r[v] for r in rs), key=lambda f: f["total_ms"]) for v in rs[0]}
+            for side, rs in rounds.items()}
+    return {"best": best, "rounds": rounds}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cache", default=None, help="dataset cache folder (default: load files from the data folder)")
     ap.add_argument("--scenes", type=int, default=200)
     ap.add_argument("--human-split", action="store_true", help="also score every human future of the test split")
+    ap.add_argument("--baseline", default=None, help="another checkout: its planner figures, measured interleaved")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of the interleaved planner comparison")
+    ap.add_argument("--planner-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--baseline-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--code", default=str(ROOT), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.planner_only:
+        rng = np.random.default_rng(0)
+        scenes, _ = load_scenes(args.cache, args.scenes, rng)
+        plans = [candidates(s, rng) for s in scenes]
+        # a baseline from before the robust rule knows no `robust` key: one future per agent
+        variants = {"one_future": []} if args.baseline_child else PLANNER_VARIANTS
+        print(json.dumps({v: planner_rank_times(scenes, plans, ov) for v, ov in variants.items()}))
+        return
     rng = np.random.default_rng(0)
     scenes, cache = load_scenes(args.cache, args.scenes, rng)
     plans = [candidates(s, rng) for s in scenes]
+
+    from hybridplan.scoring.audit import HumanAudit
+    from hybridplan.scoring.oracle import ShapelyCollisionChecker
 
     fcl_scorer = EPDMScorer(mode="eval", cache_size=1)
     rank_scorer = EPDMScorer(fcl_scorer.config, mode="rank", cache_size=1)
@@ -156,6 +235,20 @@ def main() -> None:
         print(f"{'all':24s} {split_n:8d} {split_fraction:8.3f} {replay_fraction:9.3f}")
         print(f"{'all, plausible futures':24s} {len(plaus):8d} {plaus[:, 0].mean():8.3f} {plaus[:, 1].mean():9.3f}"
               "   (recorded lateral acceleration within the HC bound)")
+    if args.baseline:
+        comparison = planner_comparison(args)
+        planner = comparison["best"]["this"]
+    else:
+        comparison = None
+        planner = {v: planner_rank_times(scenes, plans, ov) for v, ov in PLANNER_VARIANTS.items()}
+    print(f"planner's rank mode, median ms per scene ({len(scenes)} scenes, 35 candidates)"
+          + (f", best of {args.rounds} interleaved rounds against {args.baseline}" if comparison else ""))
+    print(f"{'':34s} {'context':>8s} {'score 35':>9s} {'re-check':>9s} {'total':>8s}")
+    rows = [(f"this: {v}", f) for v, f in planner.items()]
+    if comparison:
+        rows += [(f"baseline: {v}", f) for v, f in comparison["best"]["baseline"].items()]
+    for label, f in rows:
+        print(f"{label:34s} {f['context_ms']:8.2f} {f['score35_ms']:9.2f} {f['recheck_ms']:9.2f} {f['total_ms']:8.2f}")
     result = {
         "fcl_ms_per_scene": round(med["fcl"], 3),
         "shapely_ms_per_scene": round(med["oracle"], 3),
@@ -178,6 +271,10 @@ def main() -> None:
                                                for k, v in sorted(by_origin.items())} or None,
         "scenes": len(scenes),
         "candidates": CANDIDATES,
+        "planner_rank_ms": {v: {k: round(x, 3) for k, x in f.items()} for v, f in planner.items()},
+        "baseline_planner_rank_ms": ({v: {k: round(x, 3) for k, x in f.items()}
+                                      for v, f in comparison["best"]["baseline"].items()} if comparison else None),
+        "planner_rank_rounds": comparison["rounds"] if comparison else None,
     }
     print(json.dumps(result))
 
