@@ -58,6 +58,7 @@ robust:                             # rank mode only: NC and TTC are the worst o
     min_speed_mps: 1.0              # vehicles faster than this at t0
     max_lateral_offset_m: 2.5       # centre this close to the route centerline
     max_heading_diff_rad: 0.8       # heading this close to the route direction
+    trigger: junction_or_queue      # only if its path enters a junction or runs into something standing; or always
 sim:
   dt_s: 0.1
   tracker: lqr                      # lqr (the spec's) | replay (diagnostic: the plan untracked)

@@ -177,6 +177,10 @@ class BrakeLeadConfig(StrictModel):
     """Only vehicles whose centre is this close to the route centerline at t0 (the ego's lane)."""
     max_heading_diff_rad: float = Field(0.8, gt=0, le=3.141592653589793)
     """Only vehicles heading this close to the route's direction at their projection (following traffic)."""
+    trigger: Literal["always", "junction_or_queue"] = "junction_or_queue"
+    """always: every such vehicle; junction_or_queue: only one whose most likely path enters an
+    intersection lane, or runs into an object standing ahead of it (at most `min_speed_mps`: a queue),
+    within the horizon: where keeping its speed is least likely (issue #12's queues)."""
 
 
 class RobustConfig(StrictModel):

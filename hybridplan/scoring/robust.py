@@ -2,7 +2,8 @@
 
 Where the forecast is uncertain a candidate is judged against more than one future per agent:
 - the forecast's modes: every row at least `min_probability` likely, and each agent's most likely row;
-- a braking lead (`brake_lead`): each moving vehicle ahead on the ego's route, its most likely path
+- a braking lead (`brake_lead`): a moving vehicle ahead on the ego's route (by default only one
+  whose path enters a junction or runs into something standing: a queue), its most likely path
   re-timed to decelerate at `decel_mps2` to a stop (never faster than that path).
 
 Rule: a candidate's NC and TTC are the **worst over the kept hypotheses**, each agent's futures
@@ -24,15 +25,19 @@ import numpy as np
 from hybridplan.scene import AgentType, wrap_angle
 from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import BrakeLeadConfig, RobustConfig
-from hybridplan.scoring.geometry import RouteGeometry
+from hybridplan.scoring.geometry import MapGeometry, RouteGeometry
 
 VEHICLES = np.array([int(t) for t in (AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.MOTORCYCLE,
                                       AgentType.BICYCLE)])
 """Road users that can lead the ego in its lane and brake (pedestrians and static objects do not)."""
+QUEUE_GAP_M = 2.0
+"""A lead whose path comes this close (between box ends) to an object standing ahead of it is queueing."""
+QUEUE_LATERAL_M = 0.5
+"""... where the object's box overlaps the lead's lane band widened by this on either side."""
 
 
-def judged_tracks(tracks: AgentTracks, route: RouteGeometry, ego_s_m: float, reach_m: float, cfg: RobustConfig,
-                  dt_s: float) -> AgentTracks:
+def judged_tracks(tracks: AgentTracks, geom: MapGeometry, route: RouteGeometry, ego_s_m: float, reach_m: float,
+                  cfg: RobustConfig, dt_s: float) -> AgentTracks:
     """The rows NC and TTC are judged against: `tracks` itself where nothing is added or dropped."""
     if not cfg.enabled:
         return tracks.most_likely()
@@ -40,22 +45,26 @@ def judged_tracks(tracks: AgentTracks, route: RouteGeometry, ego_s_m: float, rea
     kept = tracks if keep.all() else tracks.subset(keep)
     if not cfg.brake_lead.enabled:
         return kept
-    leads = braking_leads(tracks.most_likely(), route, ego_s_m, reach_m, cfg.brake_lead, dt_s)
+    leads = braking_leads(tracks.most_likely(), geom, route, ego_s_m, reach_m, cfg.brake_lead, dt_s)
     return kept.concat(leads) if len(leads) else kept
 
 
-def braking_leads(likely: AgentTracks, route: RouteGeometry, ego_s_m: float, reach_m: float, cfg: BrakeLeadConfig,
-                  dt_s: float) -> AgentTracks:
+def braking_leads(likely: AgentTracks, geom: MapGeometry, route: RouteGeometry, ego_s_m: float, reach_m: float,
+                  cfg: BrakeLeadConfig, dt_s: float) -> AgentTracks:
     """Braking-lead rows (probability 0: a constructed worst case, not a forecast mode) of the vehicles
     of `likely` (one row per agent) that are faster than `min_speed_mps` at t0, ahead of the ego centre
     along the route by at most `reach_m`, within `max_lateral_offset_m` of its centerline and heading
-    within `max_heading_diff_rad` of its direction."""
+    within `max_heading_diff_rad` of its direction; with `trigger: junction_or_queue`, only those whose
+    path enters an intersection lane (`entering_junction`) or runs into an object standing ahead
+    (`queueing`)."""
     rows = np.flatnonzero(np.isin(likely.type, VEHICLES) & likely.valid[:, 0]
                           & (likely.speed_mps[:, 0] > cfg.min_speed_mps))
     if len(rows):
         s, d, tangent = route.locate(likely.xy_m[rows, 0])
         along = np.abs(wrap_angle(likely.heading_rad[rows, 0] - tangent)) <= cfg.max_heading_diff_rad
         rows = rows[along & (s > ego_s_m) & (s - ego_s_m <= reach_m) & (d <= cfg.max_lateral_offset_m)]
+    if len(rows) and cfg.trigger == "junction_or_queue":
+        rows = rows[entering_junction(likely, rows, geom) | queueing(likely, rows, cfg.min_speed_mps)]
     lead = likely.subset(rows)
     if not len(rows):
         return lead
@@ -76,3 +85,35 @@ def braking_leads(likely: AgentTracks, route: RouteGeometry, ego_s_m: float, rea
     speed = np.concatenate([v0[:, None], np.diff(s_brake, axis=1) / dt_s], axis=1)
     return AgentTracks(lead.type, lead.length_m, lead.width_m, xy, heading, speed, lead.valid, lead.agent_index,
                        np.zeros(len(lead)))
+
+
+def entering_junction(likely: AgentTracks, rows: np.ndarray, geom: MapGeometry) -> np.ndarray:
+    """(R,) whether the path of each row enters an intersection lane after t0 (its centre in one at a
+    later step, not at t0)."""
+    if not geom.intersection_mask.any():
+        return np.zeros(len(rows), dtype=bool)
+    n_steps = likely.xy_m.shape[1]
+    near, member = geom.membership_near(likely.xy_m[rows])
+    inside = (member & geom.intersection_mask[near]).any(-1).reshape(len(rows), n_steps) & likely.valid[rows]
+    return ~inside[:, 0] & inside[:, 1:].any(axis=1)
+
+
+def queueing(likely: AgentTracks, rows: np.ndarray, standing_mps: float) -> np.ndarray:
+    """(R,) whether the path of each row runs into an object standing ahead of it (at most
+    `standing_mps` at t0: the end of a queue, a stopped car, a static object): at some step the
+    object's centre is ahead of the row's along its heading by less than their half lengths plus
+    `QUEUE_GAP_M`, and beside its line by less than their half widths plus `QUEUE_LATERAL_M`."""
+    out = np.zeros(len(rows), dtype=bool)
+    standing = np.flatnonzero(likely.initial_speed_mps <= standing_mps)
+    for i, r in enumerate(rows):
+        others = standing[standing != r]
+        if not len(others):
+            continue
+        d = likely.xy_m[others] - likely.xy_m[r][None]                                  # (Q, T, 2)
+        c, s = np.cos(likely.heading_rad[r]), np.sin(likely.heading_rad[r])
+        lon, lat = d[..., 0] * c + d[..., 1] * s, d[..., 1] * c - d[..., 0] * s
+        reach = (likely.length_m[r] + likely.length_m[others])[:, None] / 2 + QUEUE_GAP_M
+        side = (likely.width_m[r] + likely.width_m[others])[:, None] / 2 + QUEUE_LATERAL_M
+        hit = (lon > 0) & (lon < reach) & (np.abs(lat) < side) & likely.valid[others] & likely.valid[r][None]
+        out[i] = bool(hit.any())
+    return out

@@ -251,7 +251,7 @@ class EPDMScorer:
             rule = self.forecaster.forecast(scene.agents, n_steps, dt)
         futures = rule if forecast is None else merge_forecast(rule, forecast, len(scene.agents))
         reach_m = max(start.speed_mps, scene.speed_limit_mps) * (n_steps - 1) * dt + scene.ego.length_m
-        return futures.most_likely(), judged_tracks(futures, route, start_s, reach_m, cfg.robust, dt)
+        return futures.most_likely(), judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt)
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,

@@ -65,7 +65,7 @@ def test_oncoming_car_stays_in_its_lane():
     np.testing.assert_allclose(np.abs(tracks.heading_rad[0]), np.pi, atol=1e-9)
     # the rank scorer forecasts the same way from the observation
     ctx = EPDMScorer(mode="rank").context(scene.observation())
-    np.testing.assert_allclose(ctx.tracks.xy_m, tracks.xy_m)
+    np.testing.assert_allclose(ctx.likely_tracks.xy_m, tracks.xy_m)
 
 
 def test_agents_off_lane_still_misaligned_or_reversing_keep_constant_velocity():
@@ -197,10 +197,10 @@ def test_real_curve_oncoming_car_no_longer_hits_every_pdm_proposal(curved_real_s
     # the oncoming agent (id 39) follows its lane: it never leaves the road
     row = int(np.flatnonzero(scene.agents.id == 39)[0])
     lanes = LaneIndex(scene.map.lanes)
-    assert all(lanes.lanes_at(lf_ctx.tracks.xy_m[row])), "left the road"
+    assert all(lanes.lanes_at(lf_ctx.likely_tracks.xy_m[row])), "left the road"
     # everything else as before: same route, same t0 boxes
     np.testing.assert_array_equal(lf_ctx.route.route.centerline_xy_m, cv_ctx.route.route.centerline_xy_m)
-    np.testing.assert_array_equal(lf_ctx.tracks.xy_m[:, 0], cv_ctx.tracks.xy_m[:, 0])
+    np.testing.assert_array_equal(lf_ctx.likely_tracks.xy_m[:, 0], cv_ctx.likely_tracks.xy_m[:, 0])
 
 
 def test_rank_scores_unchanged_where_lanes_are_straight():
@@ -211,7 +211,7 @@ def test_rank_scores_unchanged_where_lanes_are_straight():
         if scene.scene_id == "synthetic:curve":
             continue
         obs = scene.observation()
-        np.testing.assert_allclose(lf.context(obs).tracks.xy_m, cv.context(obs).tracks.xy_m, atol=1e-9)
+        np.testing.assert_allclose(lf.context(obs).likely_tracks.xy_m, cv.context(obs).likely_tracks.xy_m, atol=1e-9)
         plans = np.concatenate([scene.truth.ego_future_xyh[None], lf.context(obs).proposals.poses_xyh])
         a, b = lf.score(obs, plans), cv.score(obs, plans)
         for m in ("epdms", "nc", "dac", "ddc", "tlc", "ttc", "ep", "lk", "hc"):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hybridplan.data.synthetic import AgentSpec, straight_road
+from hybridplan.data.synthetic import AgentSpec, lane_from_center, make_scene, straight, straight_road
 from hybridplan.scene import AgentType
 from hybridplan.scoring import AgentTracks, EPDMScorer, load_scoring_config, tracks_from_modes
 from hybridplan.scoring.robust import braking_leads
@@ -18,11 +18,23 @@ def scorer(*overrides: str) -> EPDMScorer:
     return EPDMScorer(load_scoring_config(overrides=list(overrides)), mode="rank")
 
 
-def queue(lead_decel_mps2: float = 3.5):
+def queue(lead_decel_mps2: float = 3.5, stopped_ahead: bool = True):
     """The ego at 10 m/s behind a lead at 10 m/s, 13.35 m bumper to bumper, whose recorded future brakes to
-    a stop (a queue ahead of a junction); the lane-following forecast keeps it at 10 m/s."""
-    return straight_road(speed_mps=SPEED_MPS, agents=[AgentSpec((18.0, 0.0), speed_mps=SPEED_MPS,
-                                                                 accel_mps2=-lead_decel_mps2)])
+    a stop behind a car standing 42 m ahead of it (a queue); the lane-following forecast keeps the lead at
+    10 m/s, through the standing car."""
+    agents = [AgentSpec((18.0, 0.0), speed_mps=SPEED_MPS, accel_mps2=-lead_decel_mps2)]
+    if stopped_ahead:
+        agents.append(AgentSpec((60.0, 0.0)))
+    return straight_road(speed_mps=SPEED_MPS, agents=agents)
+
+
+def junction(lead_speed_mps: float = SPEED_MPS):
+    """A lane into a junction lane at x = 30 m (an intersection lane) and out again; the lead at 18 m."""
+    lanes = [lane_from_center(1, straight(-50.0, 30.0, 0.0), successors=(2,)),
+             lane_from_center(2, straight(30.0, 45.0, 0.0, 8), successors=(3,), predecessors=(1,)),
+             lane_from_center(3, straight(45.0, 150.0, 0.0), predecessors=(2,))]
+    return make_scene("junction", lanes, (1, 2, 3), straight(-50.0, 150.0, 0.0), SPEED_MPS,
+                      agents=[AgentSpec((18.0, 0.0), speed_mps=lead_speed_mps)], intersection_ids=frozenset({2}))
 
 
 def lead_modes(scene, brake_probability: float, brake_decel_mps2: float = 6.0):
@@ -47,15 +59,25 @@ def test_queue_fast_plan_safe_under_the_rule_forecast_alone_but_not_under_the_ro
     assert robust.nc.tolist() == [0.0, 1.0] and robust.ttc[0] == 0.0
     assert robust.epdms[1] > robust.epdms[0] == 0.0
     ctx = scorer().context(obs)
-    assert len(ctx.tracks) == 2 and ctx.tracks.agent_index.tolist() == [0, 0]
-    assert ctx.tracks.probability.tolist() == [1.0, 0.0]            # the braking lead: a constructed row
+    assert ctx.tracks.agent_index.tolist() == [0, 1, 0]             # the lead, the standing car, the lead braking
+    assert ctx.tracks.probability.tolist() == [1.0, 1.0, 0.0]       # the braking lead: a constructed row
     assert scorer("robust.enabled=false").score(obs, plans).nc.tolist() == [1.0, 1.0]
+
+
+def test_braking_lead_triggers_junction_queue_or_always():
+    fast = constant_speed_plan(SPEED_MPS)[None]
+    assert scorer().score(queue(stopped_ahead=False).observation(), fast).nc[0] == 1.0   # open road: no hypothesis
+    assert scorer("robust.brake_lead.trigger=always").score(queue(stopped_ahead=False).observation(), fast).nc[0] == 0.0
+    assert scorer().score(junction().observation(), fast).nc[0] == 0.0                    # approaching a junction
+    # a lead already stopped is no braking lead (its forecast already stands)
+    assert len(scorer().context(junction(lead_speed_mps=0.0).observation()).tracks) == 1
 
 
 def test_braking_lead_is_the_most_likely_path_retimed_to_a_stop():
     obs = queue().observation()
     ctx = scorer().context(obs)
     lead = ctx.tracks.subset(ctx.tracks.probability == 0.0)
+    assert len(lead) == 1
     decel = scorer().config.robust.brake_lead.decel_mps2
     tt = np.minimum(T, SPEED_MPS / decel)
     np.testing.assert_allclose(lead.xy_m[0, :, 0], 18.0 + SPEED_MPS * tt - 0.5 * decel * tt ** 2, atol=1e-9)
@@ -63,7 +85,7 @@ def test_braking_lead_is_the_most_likely_path_retimed_to_a_stop():
     np.testing.assert_allclose(lead.speed_mps[0, 1:], np.maximum(SPEED_MPS - decel * (T[1:] - 0.05), 0.0),
                                atol=decel * 0.05 + 1e-9)
     assert lead.initial_speed_mps[0] == SPEED_MPS                   # not a stopped track: a rear-end is at fault
-    likely = ctx.tracks.subset(ctx.tracks.probability == 1.0)
+    likely = ctx.likely_tracks.subset(np.array([0]))
     assert np.all(lead.xy_m[0, :, 0] <= likely.xy_m[0, :, 0] + 1e-12)
 
 
@@ -79,14 +101,15 @@ def test_which_agents_get_a_braking_lead():
     obs = straight_road(speed_mps=SPEED_MPS, agents=specs).observation()
     rank = scorer()
     ctx = rank.context(obs)
-    cfg = rank.config.robust.brake_lead
+    cfg = rank.config.robust.brake_lead.model_copy(update={"trigger": "always"})
     reach = max(SPEED_MPS, obs.speed_limit_mps) * 4.0 + obs.ego.length_m
-    leads = braking_leads(ctx.likely_tracks, ctx.route, 0.0, reach, cfg, 0.1)
+    leads = braking_leads(ctx.likely_tracks, ctx.geom, ctx.route, 0.0, reach, cfg, 0.1)
     assert leads.agent_index.tolist() == [0, 6]
     assert np.all(leads.probability == 0.0)
-    np.testing.assert_array_equal(ctx.tracks.agent_index, [0, 1, 2, 3, 4, 5, 6, 7, 0, 6])
     wide = cfg.model_copy(update={"max_lateral_offset_m": 4.0})
-    assert braking_leads(ctx.likely_tracks, ctx.route, 0.0, reach, wide, 0.1).agent_index.tolist() == [0, 2, 6]
+    assert braking_leads(ctx.likely_tracks, ctx.geom, ctx.route, 0.0, reach, wide, 0.1).agent_index.tolist() == [0, 2, 6]
+    # the default trigger: both run into a slower road user ahead (the bicycle, the crawling car 3)
+    assert ctx.tracks.agent_index.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 0, 6]
 
 
 def test_forecast_modes_below_the_threshold_are_ignored_and_the_worst_above_counts():
@@ -100,7 +123,7 @@ def test_forecast_modes_below_the_threshold_are_ignored_and_the_worst_above_coun
         assert table.nc[0] == nc, (p_brake, threshold)
     # the most likely row of each agent is kept whatever its probability
     ctx = scorer(modes_only, "robust.min_probability=0.9").context(obs, lead_modes(obs, 0.4))
-    assert ctx.tracks.probability.tolist() == [0.6]
+    assert ctx.tracks.probability.tolist() == [0.6, 1.0]
 
 
 def test_reference_proposals_follow_the_most_likely_future():
@@ -156,7 +179,7 @@ def test_bad_forecasts_are_rejected_with_the_field_named():
     good = lead_modes(obs, 0.2)
     with pytest.raises(ValueError, match="agent_index"):
         rank.context(obs, AgentTracks(good.type, good.length_m, good.width_m, good.xy_m, good.heading_rad,
-                                      good.speed_mps, good.valid, good.agent_index + 1, good.probability))
+                                      good.speed_mps, good.valid, good.agent_index + 5, good.probability))
     with pytest.raises(ValueError, match="forecast.xy_m"):
         rank.context(obs, AgentTracks(good.type, good.length_m, good.width_m, good.xy_m[:, :9], good.heading_rad[:, :9],
                                       good.speed_mps[:, :9], good.valid[:, :9]))
@@ -175,7 +198,7 @@ def test_modes_start_at_the_observed_box_and_most_likely_picks_the_first_of_ties
     obs = queue().observation()
     xy = lead_modes(obs, 0.5).xy_m[None] + 0.01
     tracks = tracks_from_modes(obs.agents, np.array([0]), xy, np.zeros((1, 2, 41)), np.array([[0.5, 0.5]]))
-    np.testing.assert_array_equal(tracks.xy_m[:, 0], np.repeat(obs.agents.xy_m, 2, axis=0))
+    np.testing.assert_array_equal(tracks.xy_m[:, 0], np.repeat(obs.agents.xy_m[:1], 2, axis=0))
     np.testing.assert_allclose(tracks.speed_mps[:, 0], SPEED_MPS)
     assert tracks.most_likely_rows.tolist() == [True, False]
     single = tracks.most_likely()
