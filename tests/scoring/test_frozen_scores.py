@@ -8,6 +8,21 @@ from hybridplan.scoring import EPDMScorer, load_scoring_config
 from frozen_scores import FIXTURE, METRICS, load, table_values
 
 
+CONTINUOUS = {"ep", "epdms", "progress_m", "ep_normaliser_m", "proposals"}
+LAST_BITS = 1e-12
+"""Gates, sub-scores in {0, 0.5, 1} and validity must be equal. Continuous values are equal bit for bit
+on the machine that wrote the fixture (measured); another CPU's OpenBLAS kernels or numpy's SIMD
+functions may move their last bits (a plan's simulated states already depend in the last bit on the
+shape of the batch it is simulated in), so those are compared to 1e-12."""
+
+
+def assert_same(got, want, name: str, msg: str) -> None:
+    if name in CONTINUOUS:
+        np.testing.assert_allclose(got, want, rtol=0, atol=LAST_BITS, err_msg=msg)
+    else:
+        np.testing.assert_array_equal(got, want, err_msg=msg)
+
+
 @pytest.fixture(scope="module")
 def cases():
     if not FIXTURE.is_file():
@@ -21,7 +36,7 @@ every row of a single-hypothesis forecast; the braking lead is the one addition)
 
 
 @pytest.mark.parametrize("mode", ["rank", "eval"])
-def test_scores_equal_the_frozen_ones_bit_for_bit(cases, mode):
+def test_scores_equal_the_frozen_ones(cases, mode):
     compared = 0
     config = load_scoring_config(overrides=ONE_FUTURE_PER_AGENT[mode])
     for case in cases:
@@ -31,11 +46,10 @@ def test_scores_equal_the_frozen_ones_bit_for_bit(cases, mode):
         for when in ("cold", "warm"):
             got = table_values(scorer.score(scene, case["plans"], previous=case["previous"]))
             for m in METRICS:
-                np.testing.assert_array_equal(got[m], want[f"{mode}_{when}"][m],
-                                              err_msg=f"{scene.scene_id} {mode} {when} {m}")
+                assert_same(got[m], want[f"{mode}_{when}"][m], m, f"{scene.scene_id} {mode} {when} {m}")
                 compared += got[m].size
-        np.testing.assert_array_equal(scorer.context(scene).proposals.poses_xyh, want[f"{mode}_proposals_xyh"],
-                                      err_msg=f"{scene.scene_id} {mode} proposals")
+        assert_same(scorer.context(scene).proposals.poses_xyh, want[f"{mode}_proposals_xyh"], "proposals",
+                    f"{scene.scene_id} {mode} proposals")
     assert len(cases) >= 20 and compared >= 20 * 2 * 35 * len(METRICS)
 
 
@@ -44,7 +58,7 @@ def test_robust_rule_off_gives_the_frozen_rank_scores(cases):
     for case in cases[::3]:
         got = table_values(scorer.score(case["scene"].observation(), case["plans"], previous=case["previous"]))
         for m in METRICS:
-            np.testing.assert_array_equal(got[m], case["expected"]["rank_cold"][m], err_msg=m)
+            assert_same(got[m], case["expected"]["rank_cold"][m], m, m)
 
 
 def test_the_frozen_scenes_hold_collisions_ttc_hits_and_red_lights(cases):
