@@ -25,7 +25,9 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   confidence: 0.0           # weight of the model score (0.02 cost 1.0 EPDMS on 200 test samples; see docs/RESULTS.md)
   use_previous_plan: true   # rank EC against the plan from 0.5 s earlier when the caller passes it
   gates: [NC, DAC, DDC, TLC]  # metric names (upper case); at least one of EP..EC must be > 0
-learned:                    # the model's learned sub-scores in the ranking: u = rule^(1 - blend) * learned^blend
+learned:                    # what the model knows, in the ranking (issue #12)
+  forecasts: true           #   rank NC/TTC against the model's agent forecasts (scoring.yaml's robust rule)
+  # learned sub-scores: u = rule^(1 - blend) * learned^blend
   blend: {}                 #   per metric (NC, DAC, DDC, TLC, EP, TTC, LK, HC); unnamed metrics: the rule alone
 smoother:                   # OSQP comfort smoother on the winner
   enabled: true

@@ -27,13 +27,14 @@ from typing import Mapping, Sequence
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from hybridplan import metrics
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
 from hybridplan.scene import FUTURE_TIMES_S, Scene, wrap_angle
 
-GATES = ("NC", "DAC", "DDC", "TLC")
-WEIGHTED = ("EP", "TTC", "LK", "HC", "EC")
-METRICS = (*GATES, *WEIGHTED, "EPDMS")
-"""The rank and eval metric names (upper case) the planner, the evaluation and the tables read."""
+GATES = tuple(m.name for m in metrics.GATES)
+WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
+METRICS = (*GATES, *WEIGHTED, metrics.EPDMS.upper())
+"""The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 IMPLAUSIBLE_RANK = -1.0
 """Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
 MAX_ABS_PREVIOUS_M = 1e4
@@ -116,6 +117,9 @@ class LearnedStage(StrictModel):
     """How the model's learned sub-scores enter the ranking (issue #12): per metric the weight λ of the
     learned probability in the geometric blend with the rule score. Metrics not named keep the rule."""
 
+    forecasts: bool = True
+    """Rank-mode NC and TTC judged against the model's multimodal agent forecasts (the scorer's robust
+    rule: every mode above `robust.min_probability`); agents it does not forecast keep the rule's."""
     blend: dict[str, float] = Field(default_factory=dict)
 
     @field_validator("blend")
@@ -275,7 +279,8 @@ class HybridPlanner:
         # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane; the
         #    model's learned sub-scores of every candidate (on the scene it already encoded)
         t = time.perf_counter()
-        pool = self._candidates(scene, props, fallbacks)
+        forecast = self._learned_forecast(scene, props, fallbacks)
+        pool = self._candidates(scene, props, fallbacks, forecast)
         learned_scores = None
         if learned is not None and props is not None and props.subscores is not None and self.config.learned.blend:
             learned_scores = learned.pool(props, pool.plans_xyh)
@@ -286,7 +291,8 @@ class HybridPlanner:
 
         # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
         t = time.perf_counter()
-        sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, learned_scores, fallbacks, previous)
+        sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, learned_scores, fallbacks, previous,
+                                  forecast)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(plausible))
         unsafe = bool(sub) and not np.any((gate > 0) & plausible)
@@ -305,7 +311,7 @@ class HybridPlanner:
         t = time.perf_counter()
         recheck_learned = None if learned_scores is None else (lambda plan: learned.scores(plan))
         final, smoothed = self._smooth(scene, raw, sub, ranking[best], pool.confidence[best], best, fallbacks,
-                                       previous, recheck_learned)
+                                       previous, recheck_learned, forecast)
         if smoothed and not plausible_plans(final[None], scene, self.config.plausibility)[0]:
             fallbacks.append("smoothing_rejected: the smoothed plan is implausible; raw winner kept")
             final, smoothed = raw, False
@@ -317,46 +323,60 @@ class HybridPlanner:
                           chosen_index=best, smoothed=smoothed, fallbacks=fallbacks, timings_ms=timings,
                           unsafe=unsafe, proposal_source=pool.source, learned_scores=learned_scores)
 
-    def _candidates(self, scene: Scene, props, fallbacks: list[str]) -> _Candidates:
+    def _learned_forecast(self, scene: Scene, props, fallbacks: list[str]):
+        """The model's multimodal forecasts as rank-mode agent tracks (`learned.forecasts`), else None
+        (the scorer's rule forecaster). The same object serves every scorer call of this plan."""
+        if not self.config.learned.forecasts or props is None or props.forecast is None:
+            return None
+        from hybridplan.scoring import tracks_from_modes
+
+        fc = props.forecast
+        try:
+            return tracks_from_modes(scene.agents, fc.agent_rows, fc.xy_m, fc.heading_rad, fc.probs)
+        except ValueError as exc:
+            fallbacks.append(f"learned_forecast_unusable: {exc}; rule forecasts used")
+            return None
+
+    def _candidates(self, scene: Scene, props, fallbacks: list[str], forecast=None) -> _Candidates:
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
             source = "model"
             if self.config.proposals.include_pdm:
-                pdm, pdm_source = self._fallback_proposals(scene, fallbacks)
+                pdm, pdm_source = self._fallback_proposals(scene, fallbacks, forecast)
                 cands, anchors = np.concatenate([cands, pdm]), np.concatenate([anchors, pdm])
                 labels, conf = labels + (pdm_source,) * len(pdm), np.concatenate([conf, np.zeros(len(pdm))])
         else:
             if props is not None:
                 fallbacks.append("model_output_not_finite")
-            cands, source = self._fallback_proposals(scene, fallbacks)
+            cands, source = self._fallback_proposals(scene, fallbacks, forecast)
             anchors, labels, conf = cands, (source,) * len(cands), np.zeros(len(cands))
         brake = brake_in_lane_plan(scene, self.config.proposals.brake_decel_mps2)[None]
         return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
                            anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), brake]),
                            labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source)
 
-    def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
+    def _fallback_proposals(self, scene: Scene, fallbacks: list[str], forecast=None) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set), else constant velocity."""
         if self.config.fallback.pdm_closed:
             try:
-                return np.asarray(self.scorer.context(scene).proposals.poses_xyh), "pdm_closed"
+                return np.asarray(self.scorer.context(scene, forecast).proposals.poses_xyh), "pdm_closed"
             except Exception as exc:
                 fallbacks.append(f"pdm_closed_failed: {type(exc).__name__}: {exc}")
         return constant_velocity_plan(scene)[None], "constant_velocity"
 
     def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, learned: Mapping[str, np.ndarray] | None,
-              fallbacks: list[str], previous: np.ndarray | None):
+              fallbacks: list[str], previous: np.ndarray | None, forecast=None):
         if not self.config.scorer.enabled:
             return {}, conf.copy()
         if previous is not None:
             try:
-                sub = sub_scores(self.scorer.score(scene, cands, previous=previous))
+                sub = sub_scores(self.scorer.score(scene, cands, previous=previous, forecast=forecast))
                 return sub, self.ranking_score(sub, conf, learned)
             except Exception as exc:  # rank without EC's previous plan before giving up the gates
                 fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
         try:
-            sub = sub_scores(self.scorer.score(scene, cands))
+            sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast))
         except Exception as exc:
             fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
             return {}, conf.copy()
@@ -392,7 +412,8 @@ class HybridPlanner:
         return passed + weighted / (1.0 + w.confidence + 1e-9)
 
     def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
-                fallbacks: list[str], previous: np.ndarray | None, learned=None) -> tuple[np.ndarray, bool]:
+                fallbacks: list[str], previous: np.ndarray | None, learned=None,
+                forecast=None) -> tuple[np.ndarray, bool]:
         if self.smoother is None:
             return raw, False
         from solvers import InitialState
@@ -400,7 +421,7 @@ class HybridPlanner:
         history = None
         if self.config.scorer.enabled:  # the scorer's HC history, so the smoother checks what it scores
             try:
-                ctx = self.scorer.context(scene)
+                ctx = self.scorer.context(scene, forecast)
                 history = np.column_stack([ctx.history_xy_m, ctx.history_heading_rad])
             except Exception as exc:
                 fallbacks.append(f"smoother_history_unavailable: {type(exc).__name__}: {exc}")
@@ -418,7 +439,7 @@ class HybridPlanner:
         out = np.asarray(res.xyh, dtype=np.float64)
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:
-                check = sub_scores(self.scorer.score(scene, out[None], previous=previous))
+                check = sub_scores(self.scorer.score(scene, out[None], previous=previous, forecast=forecast))
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False

@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 from hybridplan.data.cache import SceneCache  # noqa: E402
 from hybridplan.model import AnchDrivePolicy  # noqa: E402
 from hybridplan.scene import AgentType  # noqa: E402
-from hybridplan.scoring.agents import ConstantVelocityForecaster  # noqa: E402
+from hybridplan.scoring.forecast import ConstantVelocityForecaster  # noqa: E402
 from hybridplan.scoring.forecast import LaneFollowingForecaster  # noqa: E402
 
 POSE_STEPS = np.arange(5, 41, 5)

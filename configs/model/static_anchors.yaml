@@ -2,9 +2,9 @@
 name: static_anchors
 features:
   raster: {size_px: 128, extent_m: 64.0, forward_shift_m: 16.0}
-  tokens: {max_objects: 32, max_polylines: 64, points_per_polyline: 20}
+  tokens: {max_objects: 32, max_polylines: 64, points_per_polyline: 10}
 norm: {margin: 1.2}
-network: {d_model: 64, num_heads: 4, bev_channels: [16, 32, 64], decoder_layers: 2, ffn_mult: 2, dropout: 0.1}
+network: {d_model: 64, num_heads: 4, bev_channels: [32, 32, 64], decoder_layers: 2, ffn_mult: 2, dropout: 0.1}
 anchors: {num_static: 16, dynamic_heads: [], kmeans_seed: 0}
 diffusion: {train_timesteps: 1000, beta_start: 1.0e-4, beta_end: 0.02, train_max_t: 50, inference_t: 8,
             denoising_steps: 2}

@@ -33,7 +33,7 @@ class RasterConfig(StrictModel):
 class TokenConfig(StrictModel):
     max_objects: int = Field(32, ge=1, le=256)
     max_polylines: int = Field(64, ge=1, le=512)
-    points_per_polyline: int = Field(20, ge=2, le=100)
+    points_per_polyline: int = Field(10, ge=2, le=100)
     polyline_max_length_m: float = Field(30.0, gt=0)
     """Polylines longer than this are cut into pieces before resampling, so 20 points stay dense."""
     max_collision_agents: int = Field(64, ge=1, le=512)
@@ -55,8 +55,9 @@ class NormConfig(StrictModel):
 class NetworkConfig(StrictModel):
     d_model: int = Field(64, ge=8, le=512)
     num_heads: int = Field(4, ge=1, le=16)
-    bev_channels: tuple[int, int, int] = (16, 32, 64)
-    """CNN widths at strides 2, 4 and 8; the BEV feature map is (d_model, size/8, size/8)."""
+    bev_channels: tuple[int, int, int] = (32, 32, 64)
+    """CNN widths of the stride-4 stem, the next layer and the stride-8 layers; the BEV feature map is
+    (d_model, size/8, size/8)."""
     decoder_layers: int = Field(2, ge=1, le=6)
     ffn_mult: int = Field(2, ge=1, le=8)
     dropout: float = Field(0.1, ge=0, lt=1)

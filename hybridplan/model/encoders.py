@@ -38,18 +38,20 @@ class BEVEncoder(nn.Module, ABC):
 
 
 class RasterBEVEncoder(BEVEncoder):
-    """Small strided CNN over the uint8 BEV raster: strides 2, 4, 8 (128 px → 16 × 16 cells)."""
+    """Small CNN over the uint8 BEV raster: a 4 × 4 patch stem (stride 4), a 3 × 3 layer, a strided
+    3 × 3 layer (stride 8 in all: 128 px → 16 × 16 cells) and one more 3 × 3 layer. The stem keeps
+    the cost low: no full-resolution activations are stored for the backward pass."""
 
     def __init__(self, net: NetworkConfig, features: FeatureConfig):
         super().__init__()
         c1, c2, c3 = net.bev_channels
         cin = len(RASTER_CHANNELS)
 
-        def block(a, b, stride):
-            return [nn.Conv2d(a, b, 3, stride, 1, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+        def block(a, b, k, stride, pad):
+            return [nn.Conv2d(a, b, k, stride, pad, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
 
-        self.net = nn.Sequential(*block(cin, c1, 2), *block(c1, c2, 2), *block(c2, c2, 1), *block(c2, c3, 2),
-                                 *block(c3, c3, 1), nn.Conv2d(c3, net.d_model, 1))
+        self.net = nn.Sequential(*block(cin, c1, 4, 4, 0), *block(c1, c2, 3, 1, 1), *block(c2, c3, 3, 2, 1),
+                                 *block(c3, c3, 3, 1, 1), nn.Conv2d(c3, net.d_model, 1))
 
     def forward(self, batch):
         return self.net(batch["raster"].float() * (1.0 / 255.0))

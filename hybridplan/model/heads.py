@@ -18,11 +18,14 @@ from torch import nn
 from hybridplan.model.basis import TrajectoryBasis
 from hybridplan.model.encoders import mlp
 from hybridplan.model.features import POSITION_SCALE_M
+from hybridplan.metrics import GATES, WEIGHTED, Metric
 from hybridplan.model.layers import CrossAttention, FeedForward, sine_embed
 from hybridplan.scene import AgentType
 
-SUBSCORE_NAMES = ("NC", "DAC", "DDC", "TLC", "EP", "TTC", "LK", "HC")
-"""What the sub-score head predicts, in this order (eval-mode scorer sub-scores)."""
+SUBSCORE_METRICS = (*GATES, *(m for m in WEIGHTED if m is not Metric.EC))
+"""What the sub-score head predicts, in this order: every eval-mode sub-score but EC, which needs the
+plan of 0.5 s earlier."""
+SUBSCORE_NAMES = tuple(m.name for m in SUBSCORE_METRICS)
 POINT_SCALE_M = (50.0, 25.0)
 """Trajectory points are divided by these (x, y) before their sine embedding."""
 _TYPES = slice(8, 8 + len(AgentType))
