@@ -1,11 +1,15 @@
-"""Reproduce the shipped checkpoints: AnchDrive, the static-anchors-only baseline and the ego MLP.
+"""Reproduce the shipped checkpoints: AnchDrive, the static-anchors baseline, the dynamic-head ablations
+of Table 2 and the ego-status MLP (`make train`).
 
-    python scripts/train_checkpoints.py [--data CACHE] [--runs runs] [--out checkpoints]
-        [--only anchdrive static_anchors ego_mlp] [--epochs N] [--max-samples N]
+    python scripts/train_checkpoints.py [--data CACHE] [--source DIR ...] [--runs runs] [--out checkpoints]
+        [--only anchdrive static_anchors heads_bev heads_bev_objects heads_bev_objects_map ego_mlp]
+        [--seed N] [--epochs N] [--max-samples N] [key=value ...]
 
-Without --data a dataset cache is built from the shared CommonRoad data under RUNS/cache.
-Each model trains in RUNS/<name>; its checkpoint (without optimizer state), config and CSV log
-are copied to OUT, and OUT/VAL_METRICS.md is rewritten from the stored val metrics.
+Without --data a dataset cache is built under RUNS/cache from --source (default: the shared CommonRoad
+and SinD folders). Features and the sub-score targets are computed once under RUNS/features and shared
+by every model. Each model trains in RUNS/<name>[-seed<N>]; its best checkpoint (without optimizer state),
+config and CSV log go to OUT (the ablations to OUT/ablation), and OUT/VAL_METRICS.md is rewritten.
+`--seed N` (N != 0) trains another seed of the same recipe (Table 2's spread) into OUT as given.
 """
 
 from __future__ import annotations
@@ -23,58 +27,78 @@ sys.path.insert(0, str(ROOT))
 
 from hybridplan.config import default_data_dir  # noqa: E402
 from hybridplan.data.cache import build_cache  # noqa: E402
-from hybridplan.model import train  # noqa: E402
+from hybridplan.model import ego_mlp, train  # noqa: E402
 from hybridplan.model.checkpoint import export_run  # noqa: E402
 from hybridplan.model.report import write_val_report  # noqa: E402
 
-VARIANTS = ("anchdrive", "static_anchors")
+CONFIGS = ROOT / "configs" / "model"
+MODELS = {
+    "anchdrive": ("anchdrive.yaml", [], ""),
+    "static_anchors": ("static_anchors.yaml", [], ""),
+    "heads_bev": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev]", "name=heads_bev"], "ablation"),
+    "heads_bev_objects": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev, objects]", "name=heads_bev_objects"],
+                          "ablation"),
+    "heads_bev_objects_map": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev, objects, map]",
+                                                 "name=heads_bev_objects_map"], "ablation"),
+}
+"""name → (config, overrides, sub-folder of OUT). The ablations add dynamic heads cumulatively to the
+static anchors, with every other setting of anchdrive.yaml (Table 2)."""
 
 
-def ship(run_dir: Path, out: Path, name: str) -> None:
-    path = export_run(run_dir, out / f"{name}.pt")
-    ck = torch.load(path, map_location="cpu", weights_only=True)
-    (out / f"{name}.yaml").write_text(yaml.safe_dump(json.loads(ck["config_json"]), sort_keys=False))
+def default_sources() -> list[Path]:
+    """The shared CommonRoad folder and, where it exists, the SinD folder beside it."""
+    cr = default_data_dir()
+    return [cr] + ([cr.parent / "sind"] if (cr.parent / "sind").is_dir() else [])
 
 
-def parse_training_args(argv, description: str, default_out: Path, variants: list[str]):
-    """The arguments both training scripts take: (args, runs dir, out dir, dataset cache, extra `train` args).
-    The cache is built from the shared data under RUNS/cache when --data is not given."""
-    p = argparse.ArgumentParser(description=description)
+def parse_args(argv):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", help="dataset cache folder (built under RUNS/cache when absent)")
+    p.add_argument("--source", nargs="+", help="data folders for the cache (default: shared CommonRoad and SinD)")
     p.add_argument("--runs", default=str(ROOT / "runs"))
-    p.add_argument("--out", default=str(default_out))
-    p.add_argument("--only", nargs="+", choices=variants, default=list(variants))
+    p.add_argument("--out", default=str(ROOT / "checkpoints"))
+    p.add_argument("--only", nargs="+", choices=[*MODELS, "ego_mlp"], default=[*MODELS, "ego_mlp"])
+    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int)
     p.add_argument("--max-samples", type=int)
-    args = p.parse_args(argv)
-    runs, out = Path(args.runs), Path(args.out)
-    data = Path(args.data) if args.data else runs / "cache"
-    if not (data / "summary.json").is_file():
-        build_cache(default_data_dir(), data)
-    extra = []
-    if args.epochs:
-        extra += ["--epochs", str(args.epochs)]
-    if args.max_samples:
-        extra += ["--max-samples", str(args.max_samples)]
-    return args, runs, out, data, extra
+    p.add_argument("overrides", nargs="*", help="model config overrides for every AnchDrive model, key=value")
+    return p.parse_args(argv)
+
+
+def ship(run_dir: Path, path: Path) -> None:
+    export_run(run_dir, path)
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    path.with_suffix(".yaml").write_text(yaml.safe_dump(json.loads(ck["config_json"]), sort_keys=False))
 
 
 def main(argv: list[str] | None = None) -> int:
-    args, runs, out, data, extra = parse_training_args(argv, __doc__.splitlines()[0], ROOT / "checkpoints",
-                                                       [*VARIANTS, "ego_mlp"])
+    args = parse_args(argv)
+    runs, out = Path(args.runs), Path(args.out)
+    data = Path(args.data) if args.data else runs / "cache"
+    if not (data / "summary.json").is_file():
+        build_cache([Path(s) for s in args.source] if args.source else default_sources(), data)
+    extra = [f"train.seed={args.seed}", *args.overrides]
+    if args.epochs:
+        extra.append(f"train.epochs={args.epochs}")
+    if args.max_samples:
+        extra.append(f"train.max_samples={args.max_samples}")
+    tag = "" if args.seed == 0 else f"-seed{args.seed}"
     for name in args.only:
         if name == "ego_mlp":
-            from hybridplan.model import ego_mlp
             rc = ego_mlp.main(["--data", str(data), "--out", str(out / "ego_mlp.pt"),
-                               "--config", str(ROOT / "configs" / "model" / "ego_mlp.yaml")])
+                               "--config", str(CONFIGS / "ego_mlp.yaml")])
         else:
-            rc = train.main(["--config", str(ROOT / "configs" / "model" / f"{name}.yaml"), "--data", str(data),
-                             "--out", str(runs / name), "--features", str(runs / "features"), *extra])
+            config, overrides, sub = MODELS[name]
+            run = runs / f"{name}{tag}"
+            rc = train.main(["--config", str(CONFIGS / config), "--data", str(data), "--out", str(run),
+                             "--features", str(runs / "features"), "--no-progress", *overrides, *extra])
             if rc == 0:
-                ship(runs / name, out, name)
+                target = out / sub / f"{name}.pt"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                ship(run, target)
         if rc != 0:
             return rc
-        write_val_report(out)
+    write_val_report(out)
     return 0
 
 

@@ -108,7 +108,7 @@ class DiffusionConfig(StrictModel):
 class LossConfig(StrictModel):
     score: Literal["ce", "focal"] = "ce"
     """Mode score loss: softmax cross-entropy over the modes or sigmoid focal (γ 2, α 0.25)."""
-    positive: Literal["anchor", "static", "prediction"] = "anchor"
+    positive: Literal["anchor", "static", "prediction"] = "static"
     """The positive mode: the hybrid anchor closest to the human future, the closest static anchor
     (DiffusionDrive), or the mode whose refined output is closest."""
     score_weight: float = Field(1.0, ge=0)
@@ -168,8 +168,11 @@ class TrainConfig(StrictModel):
     mirror_prob: float = Field(0.5, ge=0, le=1)
     """Probability that a training sample is mirrored left-right (y → -y, LEFT ↔ RIGHT command)."""
     patience: int | None = Field(3, ge=1)
-    """Early stopping: stop after this many validations without a better `val_ade_m`; the exported
-    checkpoint is the best one (None: train every epoch, keep the best)."""
+    """Early stopping: stop after this many validations without a better `early_stop_metric`; the
+    exported checkpoint is the best one (None: train every epoch, keep the best)."""
+    early_stop_metric: Literal["min_fde_m", "ade_m", "subscore_bce"] = "min_fde_m"
+    """The val metric (lower is better) that picks the best epoch: min-over-modes FDE by default, as the
+    top mode's ADE moves with the selection rule, not only with what the model learns."""
 
 
 class ModelConfig(StrictModel):

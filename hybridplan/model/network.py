@@ -52,6 +52,8 @@ class Context:
     speed_mps: torch.Tensor     # (B,) ego speed at t0
     object_features: torch.Tensor  # (B, No, OBJECT_DIM) the raw object features
     objects_mask: torch.Tensor  # (B, No) True where a slot holds an object
+    scene_tokens: torch.Tensor  # (B, 1 + No + 1 + Nm + 2, d): objects, map and ego tokens, each with a type embedding
+    scene_pad: torch.Tensor     # (B, 1 + No + 1 + Nm + 2)
     probe_map: torch.Tensor     # (B, 5, H, W) raster map channels in [0, 1] (`PROBE_CHANNELS`), full resolution
     ego_size_m: torch.Tensor    # (B, 2) ego length, width
     forecast: Forecast | None
@@ -105,8 +107,9 @@ class DynamicAnchorGenerator(nn.Module):
 
 
 class DecoderLayer(nn.Module):
-    """BEV sampled at the trajectory points, self-attention over modes, cross-attention to objects,
-    map and ego, FFN, FiLM by the timestep; heads give coefficient offsets (zero-initialised) and a score."""
+    """BEV and map probes at the trajectory points, self-attention over modes, one cross-attention to the
+    scene tokens (objects, map, ego and command, told apart by a type embedding), FFN, FiLM by the timestep;
+    heads give coefficient offsets (zero-initialised) and a score."""
 
     def __init__(self, d: int, num_heads: int, ffn_mult: int, dropout: float):
         super().__init__()
@@ -114,9 +117,7 @@ class DecoderLayer(nn.Module):
         self.probe_proj = nn.Linear(POSES * (len(PROBE_CHANNELS) + 1), d)
         self.bev_norm = nn.LayerNorm(d)
         self.self_attn = CrossAttention(d, num_heads, dropout)
-        self.obj_attn = CrossAttention(d, num_heads, dropout)
-        self.map_attn = CrossAttention(d, num_heads, dropout)
-        self.ego_attn = CrossAttention(d, num_heads, dropout)
+        self.scene_attn = CrossAttention(d, num_heads, dropout)
         self.ffn = FeedForward(d, ffn_mult, dropout)
         self.film = nn.Linear(d, 2 * d)
         self.offset = mlp([d, d, COEFFS * 2], zero_last=True)
@@ -126,9 +127,7 @@ class DecoderLayer(nn.Module):
         b, m, _ = q.shape
         q = self.bev_norm(q + self.bev_proj(bev_samples) + self.probe_proj(probes))
         q = self.self_attn(q, q)
-        q = self.obj_attn(q, ctx.objects, key_padding_mask=ctx.objects_pad)
-        q = self.map_attn(q, ctx.map, key_padding_mask=ctx.map_pad)
-        q = self.ego_attn(q, ctx.ego_tokens)
+        q = self.scene_attn(q, ctx.scene_tokens, key_padding_mask=ctx.scene_pad)
         q = self.ffn(q)
         scale, shift = self.film(t_emb).chunk(2, dim=-1)
         q = q * (1 + scale[:, None]) + shift[:, None]
@@ -163,6 +162,8 @@ class AnchDriveNet(nn.Module):
         self.ego = EgoEncoder(d)
         self.command = CommandEncoder(d)
         self.null_tokens = nn.Parameter(torch.randn(3, d) * 0.02)
+        self.token_type = nn.Parameter(torch.randn(3, d) * 0.02)
+        """Added to the object, map and ego tokens where they are keys of one attention."""
         fc = config.forecast
         self.interaction = AgentInteraction(d, net.num_heads, net.ffn_mult, net.dropout, fc.layers)
         self.forecaster = ForecastHead(d, fc.modes) if fc.enabled else None
@@ -209,9 +210,13 @@ class AnchDriveNet(nn.Module):
         speed = (batch["ego"][:, EGO_SPEED_INDEX] * 10.0).clamp(min=0.0)
         probe = batch["raster"][:, self.probe_index].float() * (1.0 / 255.0)
         size = torch.stack([batch["ego"][:, 20] * 5.0, batch["ego"][:, 21] * 2.0], dim=-1)
+        ego_tokens = torch.stack([ego, cmd], dim=1)
+        scene = torch.cat([objects + self.token_type[0], map_tokens + self.token_type[1],
+                           ego_tokens + self.token_type[2]], dim=1)
+        scene_pad = torch.cat([objects_pad, map_pad, torch.zeros_like(objects_pad[:, :2])], dim=1)
         return Context(bev_map, bev_tokens, objects, objects_pad, map_tokens, map_pad,
-                       torch.stack([cmd, null[:, 2]], dim=1), torch.stack([ego, cmd], dim=1), ego, speed,
-                       batch["objects"], batch["objects_mask"], probe, size, forecast)
+                       torch.stack([cmd, null[:, 2]], dim=1), ego_tokens, ego, speed,
+                       batch["objects"], batch["objects_mask"], scene, scene_pad, probe, size, forecast)
 
     # ------------------------------------------------------------------ trajectories
     def points(self, coeffs_n: torch.Tensor, ctx: Context) -> torch.Tensor:
@@ -356,11 +361,24 @@ class AnchDriveNet(nn.Module):
         poses = self.poses(x, ctx)
         scores = out.logit.softmax(dim=-1) if self.config.loss.score == "ce" else out.logit.sigmoid()
         sub = None if self.subscore_head is None else self.subscore_logits(ctx, poses[..., :2]).sigmoid()
-        return SampleOutput(poses, scores, self.poses(anchors, ctx), sub, self.selection_score(scores, sub),
+        prior = self.imitation_prior(scores, self.points(anchors, ctx))
+        return SampleOutput(poses, scores, self.poses(anchors, ctx), sub, self.selection_score(prior, sub),
                             ctx.forecast, ctx)
 
+    def imitation_prior(self, scores: torch.Tensor, anchor_xy: torch.Tensor) -> torch.Tensor:
+        """The imitation score the selection reads (B, M). With static positives (`loss.positive: static`)
+        the mode score is a distribution over the static anchors (manoeuvre clusters): static modes keep
+        theirs, renormalised, and each dynamic mode takes the score of the static anchor nearest to its own
+        anchor (mean distance over the poses), so dynamic modes compete on the learned sub-scores."""
+        k = self.config.anchors.num_static
+        if self.config.loss.positive != "static" or scores.shape[1] == k:
+            return scores
+        static = scores[:, :k] / scores[:, :k].sum(dim=1, keepdim=True).clamp(min=1e-9)
+        dist = (anchor_xy[:, k:, None] - anchor_xy[:, None, :k]).norm(dim=-1).mean(dim=-1)     # (B, H, K)
+        return torch.cat([static, static.gather(1, dist.argmin(dim=-1))], dim=1)
+
     def selection_score(self, scores: torch.Tensor, subscores: torch.Tensor | None) -> torch.Tensor:
-        """The score the model's top mode is chosen by (`SelectionConfig`)."""
+        """The score the model's top mode is chosen by (`SelectionConfig`), from the imitation prior."""
         sel = self.config.selection
         if sel.rule == "imitation" or subscores is None:
             return scores

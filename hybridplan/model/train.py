@@ -42,7 +42,6 @@ VAL_METRICS = ("ade_m", "fde_m", "min_fde_m", "collision_rate", "top_is_oracle",
                "forecast_min_ade_m", "subscore_bce")
 LOG_COLUMNS = ["epoch", "step", "lr", "train_loss", "train_traj", "train_score", "train_dyn_wta", "train_dyn_all",
                "train_forecast", "train_subscore", *[f"val_{m}" for m in VAL_METRICS], "epoch_s"]
-EARLY_STOP_METRIC = "val_ade_m"
 
 _worker: dict = {}
 
@@ -369,9 +368,10 @@ def _run(args: argparse.Namespace) -> int:
             _log_row(log_path, row)
             print(f"epoch {epoch + 1}: " + json.dumps({k: round(v, 4) if isinstance(v, float) else v
                                                        for k, v in row.items()}), flush=True)
-            improved = validate and row[EARLY_STOP_METRIC] < best
+            key = f"val_{tc.early_stop_metric}"
+            improved = validate and row[key] < best
             if validate:
-                best, stale = (row[EARLY_STOP_METRIC], 0) if improved else (best, stale + 1)
+                best, stale = (row[key], 0) if improved else (best, stale + 1)
             extra = dict(epoch=epoch, step=step, val_metrics=metrics, cv_val_metrics=cv, best=best, stale=stale,
                          train_samples=len(train_rows), val_samples=len(val_rows))
             save_checkpoint(out / "checkpoint.pt", "anchdrive", to_dict(cfg), net.state_dict(),
@@ -383,7 +383,7 @@ def _run(args: argparse.Namespace) -> int:
                      "train_samples": len(train_rows)}, indent=1))
             stop = tc.patience is not None and stale >= tc.patience
             if stop:
-                print(f"early stop after epoch {epoch + 1}: {EARLY_STOP_METRIC} has not improved for {stale} "
+                print(f"early stop after epoch {epoch + 1}: {key} has not improved for {stale} "
                       f"validations (best {best:.4f})", flush=True)
         if d.world > 1:
             flag = torch.tensor([int(stop)], device=d.device)

@@ -50,7 +50,8 @@ def test_ablation_switches(scenes):
     assert p.anchor_source == ("static",) * 4 and static_only.net.dynamic is None
     two = AnchDrivePolicy.from_config(_tiny(**{"anchors.dynamic_heads": "[map, bev]", "anchors.num_static": 6}))
     assert two.propose(scenes[0]).anchor_source == ("static",) * 6 + ("bev", "map")
-    bare = AnchDrivePolicy.from_config(_tiny(**{"forecast.enabled": "false", "subscores.enabled": "false"}))
+    bare = AnchDrivePolicy.from_config(_tiny(**{"forecast.enabled": "false", "subscores.enabled": "false",
+                                                "loss.positive": "anchor"}))
     p = bare.propose(scenes[0])
     assert p.forecast is None and p.subscores is None and np.array_equal(p.selection, p.scores)
 
@@ -253,3 +254,18 @@ def test_map_probes_read_the_drivable_area_under_the_box():
     drivable, inside = probes[..., 0], probes[..., -1]
     assert torch.all(inside == 1)
     assert torch.all(drivable[0, 0] > 0.99) and torch.all(drivable[0, 1] < 0.01)
+
+
+def test_dynamic_modes_inherit_the_prior_of_their_nearest_static_anchor():
+    net = AnchDrivePolicy.from_config(_tiny(**{"loss.positive": "static"})).net
+    k = net.config.anchors.num_static
+    scores = torch.tensor([[0.4, 0.2, 0.1, 0.1, 0.05, 0.05, 0.05, 0.05]])
+    xy = torch.zeros(1, 8, 8, 2)
+    xy[0, :k, :, 0] = torch.arange(k, dtype=torch.float32)[:, None] * 10.0        # static anchors at x = 0, 10, 20, 30
+    xy[0, k:, :, 0] = torch.tensor([29.0, 1.0, 12.0, 18.0])[:, None]
+    prior = net.imitation_prior(scores, xy)
+    static = scores[0, :k] / scores[0, :k].sum()
+    assert torch.allclose(prior[0, :k], static)
+    assert torch.allclose(prior[0, k:], static[[3, 0, 1, 2]])
+    other = AnchDrivePolicy.from_config(_tiny(**{"loss.positive": "anchor"})).net
+    assert torch.equal(other.imitation_prior(scores, xy), scores)

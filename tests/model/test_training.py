@@ -47,7 +47,8 @@ def test_early_stopping_keeps_the_best(tiny_cache, tmp_path):
     early and best.pt holds the first epoch."""
     out = tmp_path / "run"
     args = ["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(out), "--no-progress",
-            "--epochs", "6", "train.patience=1", "train.lr=30", "train.warmup_steps=0", "subscores.enabled=false"]
+            "--epochs", "6", "train.patience=1", "train.lr=30", "train.warmup_steps=0", "subscores.enabled=false",
+            "train.early_stop_metric=ade_m"]
     assert train_mod.main(args) == 0
     with open(out / "train_log.csv") as fh:
         rows = list(csv.DictReader(fh))

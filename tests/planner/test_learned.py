@@ -1,0 +1,75 @@
+"""Issue #12 in the planner: the model's learned sub-scores blended into the ranking, its forecasts in rank mode."""
+
+import numpy as np
+import pytest
+
+from hybridplan import HybridPlanner
+from hybridplan.config import ConfigError
+from hybridplan.data import synthetic
+from hybridplan.planner import GATES, WEIGHTED
+
+
+def _rule_only(blend: str) -> HybridPlanner:
+    return HybridPlanner.from_config(overrides=["model.enabled=false", f"learned.blend={blend}"])
+
+
+def test_blend_known_answer():
+    planner = _rule_only("{NC: 0.5, EP: 1.0}")
+    ones = np.ones(3)
+    sub = {m: ones.copy() for m in (*GATES, *WEIGHTED)}
+    sub["NC"] = np.array([1.0, 1.0, 0.0])
+    learned = {"NC": np.array([0.25, 1.0, 1.0]), "EP": np.array([1.0, 0.5, 1.0]), "DAC": np.array([0.0, 0.0, 0.0])}
+    got = planner.blended(sub, learned)
+    np.testing.assert_allclose(got["NC"], [0.5, 1.0, 0.0])       # sqrt(1 * 0.25); a rule 0 stays 0
+    np.testing.assert_allclose(got["EP"], [1.0, 0.5, 1.0])       # blend 1: the learned score alone
+    np.testing.assert_allclose(got["DAC"], 1.0)                  # not named: the rule alone
+    rank = planner.ranking_score(sub, np.zeros(3), learned)
+    w = {"EP": 5, "TTC": 5, "LK": 2, "HC": 2, "EC": 2}
+    np.testing.assert_allclose(rank, [0.5, (16 - 5 * 0.5) / 16, 0.0])
+    np.testing.assert_allclose(planner.ranking_score(sub, np.zeros(3)), [1.0, 1.0, 0.0]), "without learned scores"
+    assert sum(w.values()) == 16
+
+
+@pytest.mark.parametrize("blend, key", [("{XX: 0.5}", "XX"), ("{NC: 1.5}", "NC"), ("{EC: 0.5}", "EC")])
+def test_blend_config_is_validated(blend, key):
+    with pytest.raises(ConfigError, match=key):
+        _rule_only(blend)
+
+
+@pytest.fixture(scope="module")
+def learned_planner():
+    return HybridPlanner.from_config(overrides=["learned.blend={NC: 0.5, DAC: 0.5}", "learned.forecasts=true"])
+
+
+def test_plan_ranks_with_the_models_scores_and_forecasts(learned_planner, monkeypatch):
+    scene = synthetic.lead_vehicle_braking().observation()
+    seen = {}
+    real_score = learned_planner.scorer.score
+
+    def spy(scene_, plans, previous=None, forecast=None):
+        seen.setdefault("forecast", forecast)
+        return real_score(scene_, plans, previous=previous, forecast=forecast)
+
+    monkeypatch.setattr(learned_planner.scorer, "score", spy)
+    result = learned_planner.plan(scene)
+    m = len(result.candidates_xyh)
+    assert result.learned_scores is not None and all(v.shape == (m,) for v in result.learned_scores.values())
+    own = learned_planner.policy.run([scene])
+    props = own.proposals[0]
+    n = len(props.trajectories_xyh)
+    np.testing.assert_allclose(result.learned_scores["NC"][:n], props.subscores["NC"], atol=1e-6)
+    extra = own.subscores(0, result.candidates_xyh[n:])
+    np.testing.assert_allclose(result.learned_scores["DAC"][n:], extra["DAC"], atol=1e-6)
+    tracks = seen["forecast"]
+    assert tracks is not None, "the model's forecasts go to the rank scorer"
+    assert len(tracks) > len(scene.agents) and set(tracks.agent_index) == set(range(len(scene.agents)))
+    expect = learned_planner.ranking_score(result.sub_scores, result.model_scores, result.learned_scores)
+    np.testing.assert_allclose(result.ranking_scores[result.plausible], expect[result.plausible])
+
+
+def test_learned_scores_off_leave_the_rule_ranking():
+    planner = HybridPlanner.from_config(overrides=["learned.blend={}", "learned.forecasts=false"])
+    result = planner.plan(synthetic.straight_road().observation())
+    assert result.learned_scores is None
+    np.testing.assert_allclose(result.ranking_scores[result.plausible],
+                               planner.ranking_score(result.sub_scores, result.model_scores)[result.plausible])
