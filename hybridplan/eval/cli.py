@@ -33,6 +33,9 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=count(1), default=1)
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--ablation", choices=("heads", "steps"), default=None)
+    p.add_argument("--seed-dirs", nargs="+", default=(), metavar="DIR",
+                   help="with --ablation heads: more checkpoint folders of the same layout (other training seeds, "
+                        "`scripts/train_checkpoints.py --seed N --out DIR`); rows get mean and spread over seeds")
     p.add_argument("--by-family", action="store_true", help="add a table per scenario family to results.md")
     p.add_argument("--figures", type=count(0), default=0, help="save the Figure 2 view for N samples")
     p.add_argument("--config", default=None, help="planner config YAML for the hybrid planner")

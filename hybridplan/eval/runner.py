@@ -267,6 +267,28 @@ def _cells(metrics: dict) -> str:
                       for k in METRICS)
 
 
+def seed_summary(results: dict, labels: dict[str, str], title: str) -> str:
+    """Rows whose labels differ only by `SEED_MARK` k, as mean ± sample standard deviation over the seeds."""
+    groups: dict[str, list[dict]] = {}
+    for spec, res in results["planners"].items():
+        label = labels.get(spec, spec)
+        if SEED_MARK in label and res["metrics"]:
+            groups.setdefault(label.split(SEED_MARK)[0], []).append(res["metrics"])
+    if not groups:
+        return ""
+    head = f"| {title} | " + " | ".join(METRICS) + " | seeds |"
+    lines = [head, "|" + "---|" * (len(METRICS) + 2)]
+    for label, runs in groups.items():
+        cells = []
+        for m in METRICS:
+            v = np.array([r[m] for r in runs])
+            sd = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+            cell = f"{v.mean():.1f} ± {sd:.1f}"
+            cells.append(f"**{cell}**" if m == "EPDMS" else cell)
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {len(runs)} |")
+    return "\n".join(lines)
+
+
 def markdown_table(results: dict, title: str = "Method", labels: dict[str, str] | None = None) -> str:
     labels = labels or {}
     head = f"| {title} | " + " | ".join(METRICS) + " | samples | latency ms |"
@@ -287,9 +309,11 @@ def family_table(families: dict, title: str = "Method", labels: dict[str, str] |
     return "\n".join(lines)
 
 
-HEAD_ABLATION = (("none", "checkpoints/static_anchors.pt"), ("+BEV", "checkpoints/ablation/heads_bev.pt"),
-                 ("+objects", "checkpoints/ablation/heads_bev_objects.pt"),
-                 ("+map", "checkpoints/ablation/heads_bev_objects_map.pt"), ("+command", "checkpoints/anchdrive.pt"))
+HEAD_ABLATION = (("none", "static_anchors.pt"), ("+BEV", "ablation/heads_bev.pt"),
+                 ("+objects", "ablation/heads_bev_objects.pt"), ("+map", "ablation/heads_bev_objects_map.pt"),
+                 ("+command", "anchdrive.pt"))
+"""Table 2's rows and their checkpoints, relative to a checkpoint folder (`checkpoints/` for seed 0)."""
+SEED_MARK = " seed "
 
 
 def split_planner_list(text: str) -> list[str]:
@@ -311,8 +335,14 @@ def split_planner_list(text: str) -> list[str]:
 def planners_for(args: Namespace) -> tuple[list[str], dict[str, str], str]:
     """Planner specs, display labels and the table's first column title for the chosen table."""
     if args.ablation == "heads":
-        specs = [f"anchdrive:checkpoint={ckpt}" for _, ckpt in HEAD_ABLATION]
-        return specs, {s: label for s, (label, _) in zip(specs, HEAD_ABLATION)}, "Dynamic heads"
+        dirs = ["checkpoints", *getattr(args, "seed_dirs", ())]
+        specs, labels = [], {}
+        for label, ckpt in HEAD_ABLATION:
+            for i, folder in enumerate(dirs):
+                spec = f"anchdrive:checkpoint={folder}/{ckpt}"
+                specs.append(spec)
+                labels[spec] = label if len(dirs) == 1 else f"{label}{SEED_MARK}{i}"
+        return specs, labels, "Dynamic heads"
     if args.ablation == "steps":
         specs = [f"anchdrive:steps={k}" for k in range(1, 6)]
         return specs, {s: s.split("=")[1] for s in specs}, "Steps"
@@ -390,6 +420,9 @@ def run_from_args(args: Namespace) -> int:
         results["run"] = {"data": str(args.data), "split": split, "samples": len(rows), "workers": args.workers,
                           "backend": args.backend, "wall_s": round(wall, 1), "status": "complete"}
         markdown = markdown_table(results, title, labels)
+        summary = seed_summary(results, labels, title)
+        if summary:
+            markdown += "\n\n" + summary
         if args.by_family:
             markdown += "\n\n" + family_table(results["families"], title, labels)
         folder.finish(results, markdown)

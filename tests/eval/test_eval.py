@@ -84,3 +84,15 @@ def test_planner_list_keeps_several_options_per_planner():
 
     assert split_planner_list("human, anchdrive:steps=1,t=0,selection=imitation ,pdm_closed,hybrid:model.seed=1") == [
         "human", "anchdrive:steps=1,t=0,selection=imitation", "pdm_closed", "hybrid:model.seed=1"]
+
+
+def test_seed_summary_gives_mean_and_spread():
+    from hybridplan.eval.runner import METRICS, SEED_MARK, seed_summary
+
+    def res(v):
+        return {"metrics": {m: v for m in METRICS}}
+
+    results = {"planners": {"a0": res(80.0), "a1": res(82.0), "a2": res(84.0), "b0": res(70.0)}}
+    labels = {"a0": f"+BEV{SEED_MARK}0", "a1": f"+BEV{SEED_MARK}1", "a2": f"+BEV{SEED_MARK}2", "b0": "none"}
+    table = seed_summary(results, labels, "Dynamic heads")
+    assert "| +BEV | 82.0 ± 2.0 |" in table and table.rstrip().endswith("| 3 |") and "none" not in table
