@@ -1,96 +1,92 @@
 """Typed, validated settings of the smoother and the refiner (`configs/solver.yaml`).
 
-Every class has defaults equal to the YAML file and a `from_dict` that rejects an unknown key
-(naming it and the allowed keys) and a bad value (naming the field), so a typo never falls
-back silently to a default.
+Pydantic schemas like every config of the project, built here on pydantic alone because `solvers`
+imports nothing from `hybridplan`. The defaults equal the YAML file (a test checks it). Strict:
+an unknown key, a value of the wrong type (no "yes" for true, no 4000.0 for an integer, no string
+for a number), a non-finite number or a value out of range is a `SolverConfigError` whose one-line
+message names the key path, so a typo never falls back silently to a default.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Mapping, TypeVar, get_type_hints
+from typing import Any, ClassVar, Literal, Mapping, TypeVar, get_args
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 __all__ = ["SolverConfigError", "OsqpSettings", "DaqpSettings", "BACKENDS", "SmootherConfig", "RefinerConfig",
            "SolverConfig"]
 
-T = TypeVar("T")
+
+S = TypeVar("S", bound="_SolverSchema")
 
 
 class SolverConfigError(ValueError):
-    """A solver config has an unknown key or a bad value; the message names it."""
+    """A solver config has an unknown key or a bad value; the one-line message names its key path."""
 
 
-class _FieldError(SolverConfigError):
-    """A bad value found by a dataclass's own check; `_from_dict` prefixes the key path."""
-
-    def __init__(self, owner: str, name: str, message: str):
-        super().__init__(f"{owner}.{name}: {message}")
-        self.name, self.message = name, message
-
-
-def _from_dict(cls: type[T], data: Mapping[str, Any], where: str) -> T:
-    """Build dataclass `cls` from `data`, recursing into nested dataclass fields."""
-    if not isinstance(data, Mapping):
-        raise SolverConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    hints = get_type_hints(cls)
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise SolverConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(known)})")
-    values = {}
-    for name, value in data.items():
-        kind = hints[name]
-        path = f"{where}.{name}"
-        if is_dataclass(kind):
-            values[name] = _from_dict(kind, value, path)
-        elif kind is bool:
-            if not isinstance(value, bool):
-                raise SolverConfigError(f"{path}: expected true or false, got {value!r}")
-            values[name] = value
-        elif kind is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise SolverConfigError(f"{path}: expected an integer, got {value!r}")
-            values[name] = value
-        elif kind is float:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise SolverConfigError(f"{path}: expected a number, got {value!r}")
-            values[name] = float(value)
-        elif kind is str:
-            if not isinstance(value, str):
-                raise SolverConfigError(f"{path}: expected a string, got {value!r}")
-            values[name] = value
+def _message(where: str, cls: type[BaseModel], exc: ValidationError) -> str:
+    """One line per pydantic error, joined: `where.key.path: what (got value)`."""
+    lines = []
+    for err in exc.errors():
+        path = [where, *map(str, err["loc"])]
+        if err["type"] == "extra_forbidden":
+            allowed = ", ".join(_schema_at(cls, path[1:-1]).model_fields)
+            lines.append(f"{'.'.join(path[:-1])}: unknown key {path[-1]!r} (allowed: {allowed})")
         else:
-            values[name] = value
-    try:
-        return cls(**values)
-    except _FieldError as exc:
-        raise SolverConfigError(f"{where}.{exc.name}: {exc.message}") from None
+            what = str(err["ctx"]["error"]) if err["type"] == "value_error" else err["msg"]
+            lines.append(f"{'.'.join(path)}: {what} (got {err['input']!r})")
+    return "; ".join(lines)
 
 
-def _require(obj: object, name: str, ok: bool, rule: str) -> None:
-    if not ok:
-        raise _FieldError(type(obj).__name__, name, f"{rule}, got {getattr(obj, name)!r}")
+def _schema_at(cls: type[BaseModel], path: list[str]) -> type[BaseModel]:
+    """The nested schema that the key path `path` leads to from `cls`."""
+    for name in path:
+        cls = cls.model_fields[name].annotation
+    return cls
 
 
-def _positive(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        _require(obj, name, isinstance(value, (int, float)) and not isinstance(value, bool)
-                 and math.isfinite(value) and value > 0, "must be finite and > 0")
+class _RaisesSolverConfigError(type(BaseModel)):
+    """Metaclass of the schemas: a schema called directly (`RefinerConfig(steps=0)`) raises a one-line
+    `SolverConfigError` too. Nested validation never calls the metaclass, so errors are converted once."""
+
+    def __call__(cls, *args: Any, **kwargs: Any):
+        try:
+            return super().__call__(*args, **kwargs)
+        except ValidationError as exc:
+            raise SolverConfigError(_message(cls.__name__, cls, exc)) from None
 
 
-@dataclass(frozen=True)
-class OsqpSettings:
+class _SolverSchema(BaseModel, metaclass=_RaisesSolverConfigError):
+    """Base of the solver schemas: frozen, strict types (no "yes" for true, no 4000.0 for an integer),
+    unknown keys and inf/NaN rejected, errors raised as `SolverConfigError`."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+    KEY: ClassVar[str]
+    """Root of the key paths in messages from `from_dict` (the schema's key in the YAML file)."""
+
+    @classmethod
+    def from_dict(cls: type[S], data: Mapping[str, Any]) -> S:
+        """Validate `data` (the schema's part of the YAML file); errors name `KEY.key.path`."""
+        if not isinstance(data, Mapping):
+            raise SolverConfigError(f"{cls.KEY}: expected a mapping, got {type(data).__name__}")
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise SolverConfigError(_message(cls.KEY, cls, exc)) from None
+
+
+class OsqpSettings(_SolverSchema):
     """OSQP settings of the direct smoother path (also passed to OSQP through qpsolvers)."""
 
-    eps_abs: float = 1e-2
+    KEY: ClassVar[str] = "osqp"
+
+    eps_abs: float = Field(1e-2, gt=0)
     """Rows are in fractions of their bound and the smoother keeps a margin of a fifth of each
     bound, so 1% is far inside what the comfort check can notice (the output is rebuilt from
     the accelerations, so nothing else depends on the tolerance)."""
-    eps_rel: float = 1e-2
-    max_iter: int = 4000
+    eps_rel: float = Field(1e-2, gt=0)
+    max_iter: int = Field(4000, gt=0)
     polishing: bool = False
     """Polishing factorises a reduced system each call, the cost a constant matrix avoids."""
     warm_starting: bool = True
@@ -98,166 +94,140 @@ class OsqpSettings:
     adaptive_rho: bool = True
     """OSQP refactorises only when it changes rho (the matrices never change); a fixed rho
     needs about 2.5 times the iterations on this QP."""
-    check_termination: int = 10
+    check_termination: int = Field(10, gt=0)
     """Iterations between convergence checks (OSQP's default is 25)."""
-    adaptive_rho_interval: int = 0
+    adaptive_rho_interval: int = Field(0, ge=0)
     """Iterations between rho updates (0: OSQP chooses from the set-up time)."""
-    scaling: int = 10
+    scaling: int = Field(10, ge=0)
     """Ruiz equilibration iterations."""
-    rho: float = 0.1
-
-    def __post_init__(self):
-        _positive(self, "eps_abs", "eps_rel", "max_iter", "check_termination", "rho")
-        for name in ("scaling", "adaptive_rho_interval"):
-            value = getattr(self, name)
-            _require(self, name, isinstance(value, int) and value >= 0, "must be an integer >= 0")
+    rho: float = Field(0.1, gt=0)
 
     def as_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``osqp.OSQP.setup`` (verbose off)."""
-        return {**asdict(self), "verbose": False}
+        return {**self.model_dump(), "verbose": False}
 
 
-@dataclass(frozen=True)
-class DaqpSettings:
+class DaqpSettings(_SolverSchema):
     """DAQP settings of the direct smoother path."""
 
-    primal_tol: float = 1e-6
-    iter_limit: int = 1000
+    KEY: ClassVar[str] = "daqp"
 
-    def __post_init__(self):
-        _positive(self, "primal_tol", "iter_limit")
+    primal_tol: float = Field(1e-6, gt=0)
+    iter_limit: int = Field(1000, gt=0)
 
 
-BACKENDS = ("osqp", "daqp", "clarabel", "proxqp", "piqp", "qpsolvers:osqp", "qpsolvers:clarabel",
-            "qpsolvers:proxqp", "qpsolvers:piqp", "qpsolvers:daqp")
+Backend = Literal["osqp", "daqp", "clarabel", "proxqp", "piqp", "qpsolvers:osqp", "qpsolvers:clarabel",
+                  "qpsolvers:proxqp", "qpsolvers:piqp", "qpsolvers:daqp"]
+BACKENDS: tuple[str, ...] = get_args(Backend)
 """`SmootherConfig.backend` values: direct OSQP or DAQP (persistent, warm), or a qpsolvers solver."""
 
 
-@dataclass(frozen=True)
-class SmootherConfig:
+class SmootherConfig(_SolverSchema):
     """`KinematicSmoother` settings: QP weights, corridor, comfort margin, passes, back end."""
 
-    dt_s: float = 0.1
+    KEY: ClassVar[str] = "smoother"
+
+    dt_s: float = Field(0.1, gt=0)
     """Time step of the QP's samples (t = 0, dt, ..., horizon)."""
-    horizon_s: float = 4.0
-    w_acc: float = 0.02
+    horizon_s: float = Field(4.0, gt=0)
+    """A whole number (>= 4) of `dt_s` steps."""
+    w_acc: float = Field(0.02, gt=0)
     """Weight of Σ‖acceleration‖² ((m/s²)²) over the samples."""
-    w_jerk: float = 0.001
+    w_jerk: float = Field(0.001, gt=0)
     """Weight of Σ‖jerk‖² ((m/s³)²)."""
-    w_ref: float = 1.0
+    w_ref: float = Field(1.0, gt=0)
     """Weight of Σ‖p − p_ref‖² (m²)."""
-    corridor_lon_m: float = 1.5
+    corridor_lon_m: float = Field(1.5, gt=0)
     """Half-length of the (soft) corridor box along the base heading."""
-    corridor_lat_m: float = 1.0
+    corridor_lat_m: float = Field(1.0, gt=0)
     """Half-width of the (soft) corridor box across the base heading."""
-    comfort_margin: float = 0.8
+    comfort_margin: float = Field(0.8, gt=0, le=1)
     """Fraction of each EPDMS comfort bound the QP's rows may use."""
-    comfort_weight: float = 1.0e5
+    comfort_weight: float = Field(1.0e5, gt=0)
     """ρ of the comfort rows' penalty ρ/2·w², w the violation as a fraction of the row's bound."""
-    corridor_weight: float = 10.0
+    corridor_weight: float = Field(10.0, gt=0)
     """ρ of the corridor rows' penalty: far below `comfort_weight`, so the output leaves the
     corridor where the reference itself is not comfortable within it."""
-    heading_speed_floor_mps: float = 1.0
+    heading_speed_floor_mps: float = Field(1.0, gt=0)
     """Below this speed the output heading leans back on the reference heading."""
-    max_slip: float = 0.3
+    max_slip: float = Field(0.3, gt=0)
     """Largest lateral speed across the base heading per unit forward speed (soft): a car does
     not slide sideways, least of all at rest."""
-    max_passes: int = 5
+    max_passes: int = Field(5, ge=1)
     """QP solves per call: a pass after the first runs only when the exact comfort check fails,
     relinearised around the previous pass and with the rows tightened where the check failed."""
-    tighten: float = 0.9
+    tighten: float = Field(0.9, gt=0, lt=1)
     """A failing row's bound is scaled by tighten × bound / value of the failing metric."""
-    backend: str = "osqp"
+    backend: Backend = "osqp"
     """One of `BACKENDS`: "osqp" / "daqp" (direct, persistent, warm-started) or a qpsolvers
     solver ("clarabel", "proxqp", "piqp", "qpsolvers:osqp", ...)."""
-    backend_eps: float = 1e-7
+    backend_eps: float = Field(1e-7, gt=0)
     """Absolute tolerance handed to qpsolvers back ends other than OSQP."""
-    osqp: OsqpSettings = field(default_factory=OsqpSettings)
-    daqp: DaqpSettings = field(default_factory=DaqpSettings)
+    osqp: OsqpSettings = Field(default_factory=OsqpSettings)
+    daqp: DaqpSettings = Field(default_factory=DaqpSettings)
 
-    def __post_init__(self):
-        _positive(self, "dt_s", "horizon_s", "w_acc", "w_jerk", "w_ref", "corridor_lon_m",
-                  "corridor_lat_m", "heading_speed_floor_mps", "backend_eps", "comfort_weight", "corridor_weight",
-                  "max_slip")
-        steps = self.horizon_s / self.dt_s
-        _require(self, "horizon_s", abs(steps - round(steps)) < 1e-9 and round(steps) >= 4,
-                 "must be a whole number (>= 4) of dt_s steps")
-        _require(self, "comfort_margin", 0 < self.comfort_margin <= 1, "must be in (0, 1]")
-        _require(self, "tighten", 0 < self.tighten < 1, "must be in (0, 1)")
-        _require(self, "max_passes", isinstance(self.max_passes, int) and self.max_passes >= 1,
-                 "must be an integer >= 1")
-        _require(self, "backend", self.backend in BACKENDS, f"must be one of {', '.join(BACKENDS)}")
+    @field_validator("horizon_s")
+    @classmethod
+    def _whole_steps(cls, horizon_s: float, info: ValidationInfo) -> float:
+        dt_s = info.data.get("dt_s")
+        if dt_s is not None:
+            steps = horizon_s / dt_s
+            if abs(steps - round(steps)) >= 1e-9 or round(steps) < 4:
+                raise ValueError(f"must be a whole number (>= 4) of dt_s steps ({dt_s})")
+        return horizon_s
 
     @property
     def steps(self) -> int:
         """Number of QP steps N (N + 1 samples)."""
         return int(round(self.horizon_s / self.dt_s))
 
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "SmootherConfig":
-        return _from_dict(cls, data, "smoother")
 
-
-@dataclass(frozen=True)
-class RefinerConfig:
+class RefinerConfig(_SolverSchema):
     """`BicycleRefiner` settings: model, limits, cost weights and IPOPT options."""
 
-    dt_s: float = 0.1
-    steps: int = 40
-    wheelbase_m: float = 2.8
-    max_steer_rad: float = 0.6
-    max_steer_rate_radps: float = 0.6
-    accel_min_mps2: float = -3.2
-    accel_max_mps2: float = 1.9
-    max_jerk_mps3: float = 3.3
-    w_pos: float = 10.0
+    KEY: ClassVar[str] = "refiner"
+
+    dt_s: float = Field(0.1, gt=0)
+    steps: int = Field(40, gt=0)
+    wheelbase_m: float = Field(2.8, gt=0)
+    max_steer_rad: float = Field(0.6, gt=0)
+    max_steer_rate_radps: float = Field(0.6, gt=0)
+    accel_min_mps2: float = Field(-3.2, lt=0)
+    accel_max_mps2: float = Field(1.9, gt=0)
+    max_jerk_mps3: float = Field(3.3, gt=0)
+    w_pos: float = Field(10.0, gt=0)
     """Weight of Σ‖(x, y) − reference‖² (m²)."""
-    w_heading: float = 1.0
+    w_heading: float = Field(1.0, gt=0)
     """Weight of Σ(ψ − ψ_ref)² (rad²)."""
-    w_accel: float = 0.1
-    w_steer: float = 0.1
-    w_jerk: float = 0.1
-    w_steer_rate: float = 1.0
-    max_iter: int = 200
-    tol: float = 1e-6
+    w_accel: float = Field(0.1, gt=0)
+    w_steer: float = Field(0.1, gt=0)
+    w_jerk: float = Field(0.1, gt=0)
+    w_steer_rate: float = Field(1.0, gt=0)
+    max_iter: int = Field(200, gt=0)
+    tol: float = Field(1e-6, gt=0)
     warm_start: bool = True
     """Start each solve from the previous solution's controls (states from the reference)."""
 
-    def __post_init__(self):
-        _positive(self, "dt_s", "steps", "wheelbase_m", "max_steer_rad", "max_steer_rate_radps",
-                  "accel_max_mps2", "max_jerk_mps3", "w_pos", "w_heading", "w_accel", "w_steer",
-                  "w_jerk", "w_steer_rate", "max_iter", "tol")
-        _require(self, "accel_min_mps2", math.isfinite(self.accel_min_mps2) and self.accel_min_mps2 < 0,
-                 "must be finite and < 0")
 
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "RefinerConfig":
-        return _from_dict(cls, data, "refiner")
-
-
-@dataclass(frozen=True)
-class SolverConfig:
+class SolverConfig(_SolverSchema):
     """The whole of `configs/solver.yaml`."""
 
-    smoother: SmootherConfig = field(default_factory=SmootherConfig)
-    refiner: RefinerConfig = field(default_factory=RefinerConfig)
+    KEY: ClassVar[str] = "solver"
 
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "SolverConfig":
-        return _from_dict(cls, data, "solver")
+    smoother: SmootherConfig = Field(default_factory=SmootherConfig)
+    refiner: RefinerConfig = Field(default_factory=RefinerConfig)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "SolverConfig":
-        """Read and validate a YAML file; errors name the file and the key."""
+        """Read and validate a YAML file; errors name the file and the key path."""
         import yaml
 
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text()) or {}
+            data = yaml.safe_load(path.read_text())
         except (OSError, yaml.YAMLError) as exc:
-            raise SolverConfigError(f"{path}: cannot read ({exc})") from None
+            raise SolverConfigError(f"{path}: cannot read ({' '.join(str(exc).split())})") from None
         try:
-            return cls.from_dict(data)
+            return cls.from_dict({} if data is None else data)
         except SolverConfigError as exc:
             raise SolverConfigError(f"{path}: {exc}") from None
-

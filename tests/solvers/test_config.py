@@ -1,18 +1,15 @@
-"""Solver configs: the YAML equals the defaults; unknown keys and bad values are named."""
+"""Solver configs: unknown keys, bad types and bad values are one-line errors naming the key path
+(that `configs/solver.yaml` equals the defaults is checked with every YAML in `tests/test_configs.py`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
+import math
+import re
 
 import pytest
 
-from solvers.config import DaqpSettings, OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig, SolverConfigError
-
-YAML = Path(__file__).resolve().parents[2] / "configs" / "solver.yaml"
-
-
-def test_yaml_matches_the_dataclass_defaults():
-    assert SolverConfig.from_yaml(YAML) == SolverConfig()
+from solvers.config import (BACKENDS, DaqpSettings, OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig,
+                            SolverConfigError)
 
 
 def test_unknown_keys_are_named():
@@ -58,3 +55,60 @@ def test_from_dict_builds_nested_settings():
     assert cfg.refiner.steps == 20
     assert cfg.smoother.osqp.as_kwargs()["verbose"] is False
     assert SmootherConfig.from_dict({"backend": "daqp", "daqp": {"primal_tol": 1e-8}}).daqp == DaqpSettings(primal_tol=1e-8)
+
+
+@pytest.mark.parametrize("data, path", [
+    ({"smoother": {"w_acc": math.inf}}, "solver.smoother.w_acc"),
+    ({"smoother": {"osqp": {"rho": math.nan}}}, "solver.smoother.osqp.rho"),
+    ({"refiner": {"accel_min_mps2": -math.inf}}, "solver.refiner.accel_min_mps2"),
+    ({"smoother": {"osqp": {"max_iter": 4000.0}}}, "solver.smoother.osqp.max_iter"),
+    ({"smoother": {"osqp": {"eps_abs": "1e-2"}}}, "solver.smoother.osqp.eps_abs"),   # YAML reads 1e-2 as a string
+    ({"smoother": {"w_ref": True}}, "solver.smoother.w_ref"),
+    ({"refiner": {"warm_start": 1}}, "solver.refiner.warm_start"),
+    ({"refiner": 3}, "solver.refiner"),
+])
+def test_non_finite_and_wrongly_typed_values_are_named(data, path):
+    with pytest.raises(SolverConfigError, match=rf"^{path.replace('.', '[.]')}: ") as err:
+        SolverConfig.from_dict(data)
+    assert "\n" not in str(err.value)
+
+
+def test_errors_are_value_errors_on_one_line_and_all_named():
+    with pytest.raises(ValueError) as err:
+        SolverConfig.from_dict({"smoother": {"w_acc": -1.0, "osqp": {"polish": True}}, "refiner": {"tol": 0}})
+    message = str(err.value)
+    assert isinstance(err.value, SolverConfigError) and "\n" not in message
+    assert message.startswith("solver.smoother.w_acc: Input should be greater than 0 (got -1.0); ")
+    assert "solver.smoother.osqp: unknown key 'polish' (allowed: eps_abs, " in message
+    assert "solver.refiner.tol: Input should be greater than 0 (got 0)" in message
+    with pytest.raises(SolverConfigError, match=r"^SmootherConfig\.osqp\.rho: Input should be greater than 0"):
+        SmootherConfig(osqp={"rho": -1.0})
+    with pytest.raises(SolverConfigError, match="^smoother: expected a mapping, got list$"):
+        SmootherConfig.from_dict([1.0])
+
+
+def test_from_yaml_names_the_file_and_the_key_path(tmp_path):
+    bad = tmp_path / "solver.yaml"
+    bad.write_text("smoother:\n  osqp:\n    max_iter: -5\n")
+    where = re.escape(str(bad))
+    with pytest.raises(SolverConfigError, match=rf"^{where}: solver\.smoother\.osqp\.max_iter: Input should be greater"):
+        SolverConfig.from_yaml(bad)
+    bad.write_text("smoother: [unclosed\n")
+    with pytest.raises(SolverConfigError, match=rf"^{where}: cannot read \(") as err:
+        SolverConfig.from_yaml(bad)
+    assert "\n" not in str(err.value)
+    with pytest.raises(SolverConfigError, match="missing.yaml: cannot read"):
+        SolverConfig.from_yaml(tmp_path / "missing.yaml")
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# nothing set\n")
+    assert SolverConfig.from_yaml(empty) == SolverConfig()
+
+
+def test_configs_are_frozen_and_compare_by_value():
+    cfg = SmootherConfig(backend="daqp")
+    with pytest.raises(ValueError, match="frozen"):
+        cfg.backend = "osqp"
+    assert cfg == SmootherConfig.from_dict({"backend": "daqp"}) != SmootherConfig()
+    assert hash(cfg) == hash(SmootherConfig(backend="daqp"))
+    assert SmootherConfig().steps == 40 and RefinerConfig().steps == 40
+    assert set(BACKENDS) >= {"osqp", "daqp", "clarabel", "qpsolvers:osqp"}
