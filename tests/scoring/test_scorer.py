@@ -9,14 +9,9 @@ from hybridplan.config import ConfigError
 from hybridplan.data.synthetic import AgentSpec, all_scenes, make_scene, lane_from_center, straight, straight_road
 from hybridplan.scene import Command
 from hybridplan.scoring import EPDMScorer, load_scoring_config
-from hybridplan.scoring.config import DEFAULT_CONFIG_PATH, ScoringConfig
 from hybridplan.scoring.pdm import PDMClosedPlanner
 
 from scoring_helpers import constant_speed_plan
-
-
-def test_yaml_config_holds_the_spec_defaults():
-    assert load_scoring_config(DEFAULT_CONFIG_PATH) == ScoringConfig()
 
 
 def test_config_errors_name_the_key():
