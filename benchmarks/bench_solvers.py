@@ -62,7 +62,7 @@ def load_samples(n: int, n_files: int) -> list[tuple[str, np.ndarray, np.ndarray
     for n scenes drawn from `n_files` files spread over the sorted folder."""
     from hybridplan.data import load_commonroad
     from hybridplan.scoring.comfort import history_poses
-    from hybridplan.sim.simulate import initial_state_at
+    from hybridplan.sim.simulate import sim_start_at
 
     files = sorted(data_dir().glob("*.xml"))
     if not files:
@@ -84,7 +84,7 @@ def load_samples(n: int, n_files: int) -> list[tuple[str, np.ndarray, np.ndarray
         noisy = clean.copy()
         noisy[:, :2] += noise.normal(0.0, NOISE_M, size=(len(clean), 2))
         ego = InitialState(max(0.0, float(scene.ego.speed_mps)), float(scene.ego.accel_mps2), 0.0)
-        xy, heading = history_poses(scene.ego, 0.1, initial_state_at(scene.ego, -1).yaw_rate_radps)
+        xy, heading = history_poses(scene.ego, 0.1, sim_start_at(scene.ego, -1).yaw_rate_radps)
         out.append((scene.scene_id, clean, noisy, ego, np.column_stack([xy, heading])))
     return out
 

@@ -17,7 +17,7 @@ from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import ReferenceConfig
 from hybridplan.scoring.geometry import RouteGeometry
 from hybridplan.scoring.lights import LightAreas
-from hybridplan.sim.simulate import N_STATES, STEPS_PER_POSE, InitialState
+from hybridplan.sim.simulate import N_STATES, STEPS_PER_POSE, SimStart
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def red_light_stops(areas: LightAreas, known_red: np.ndarray, front_s_m: float) 
     return sorted(float(s) for s in areas.stop_s_m[sel])
 
 
-def build_proposals(route: RouteGeometry, start: InitialState, ego_length_m: float, ego_width_m: float,
+def build_proposals(route: RouteGeometry, start: SimStart, ego_length_m: float, ego_width_m: float,
                     speed_limit_mps: float, tracks: AgentTracks, stops_s: list[float], cfg: ReferenceConfig,
                     dt_s: float = 0.1) -> ReferenceProposals:
     """IDM proposals along `route` from `start` (forecast `tracks` as lead agents)."""

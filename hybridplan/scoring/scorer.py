@@ -32,7 +32,7 @@ from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, a
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
 from hybridplan.scoring.proposals import ReferenceProposals, build_proposals, red_light_stops
 from hybridplan.scoring.robust import judged_tracks
-from hybridplan.sim.simulate import N_STATES, InitialState, SimulatedStates, initial_state_at, simulate_plans
+from hybridplan.sim.simulate import N_STATES, SimStart, SimulatedStates, sim_start_at, simulate_plans
 
 Mode = Literal["eval", "rank"]
 MAX_ABS_COORD_M = 1e4
@@ -126,7 +126,7 @@ class SceneContext:
     lights: LightAreas
     red_steps: np.ndarray
     """(J, 41) whether each counted light is red at each step (recorded in eval, t0 knowledge in rank)."""
-    start: InitialState
+    start: SimStart
     ego_length_m: float
     ego_width_m: float
     rear_axle_offset_m: float
@@ -207,7 +207,7 @@ class EPDMScorer:
         # 1. the map's lane areas, the route (the truth's in eval, from the command in rank), the start
         geom = MapGeometry(scene.map, cfg.area.map_edge_extension_m)
         route = RouteGeometry(geom, self._route(scene, geom))
-        start = initial_state_at(scene.ego, -1)
+        start = sim_start_at(scene.ego, -1)
         start_s = float(route.project(np.asarray(start.xy_m)[None])[0])
         # 2. agents: the IDM leaders of the reference proposals, and what NC and TTC judge against
         likely, tracks = self._agent_tracks(scene, geom, route, start, start_s, forecast)
@@ -237,7 +237,7 @@ class EPDMScorer:
                                        self.config.route.command_route_min_length_m)
         return route or straight_route(self.config.route.fallback_length_m)
 
-    def _agent_tracks(self, scene: Scene, geom: MapGeometry, route: RouteGeometry, start: InitialState,
+    def _agent_tracks(self, scene: Scene, geom: MapGeometry, route: RouteGeometry, start: SimStart,
                       start_s: float, forecast: AgentTracks | None) -> tuple[AgentTracks, AgentTracks]:
         """(most likely future of each observed agent, the rows NC and TTC judge against)."""
         cfg = self.config
@@ -446,5 +446,5 @@ class EPDMScorer:
         prev = np.asarray(previous, dtype=np.float64).reshape(1, len(FUTURE_TIMES_S), 3)
         if not np.all(np.isfinite(prev)) or np.any(np.abs(prev) >= MAX_ABS_COORD_M):
             return np.ones(k), False
-        prev_states = simulate_plans(prev, initial_state_at(scene.ego, -2), ctx.ego_length_m, self.config.sim)
+        prev_states = simulate_plans(prev, sim_start_at(scene.ego, -2), ctx.ego_length_m, self.config.sim)
         return two_frame_comfort(states, prev_states, self.config.extended_comfort), True

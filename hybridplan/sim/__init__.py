@@ -1,6 +1,6 @@
 """Closed-loop simulation of planned trajectories: LQR tracking on a kinematic bicycle (NAVSIM protocol)."""
 
 from hybridplan.sim.bicycle import VehicleParams
-from hybridplan.sim.simulate import InitialState, SimConfig, SimulatedStates, initial_state_at, simulate_plans
+from hybridplan.sim.simulate import SimConfig, SimStart, SimulatedStates, sim_start_at, simulate_plans
 
-__all__ = ["InitialState", "SimConfig", "SimulatedStates", "VehicleParams", "initial_state_at", "simulate_plans"]
+__all__ = ["SimConfig", "SimStart", "SimulatedStates", "VehicleParams", "sim_start_at", "simulate_plans"]

@@ -65,8 +65,9 @@ class SimConfig(StrictModel):
 
 
 @dataclass(frozen=True)
-class InitialState:
-    """Ego box-centre state the simulation starts from (ego frame at t0)."""
+class SimStart:
+    """Ego box-centre state the simulation starts from (ego frame at t0): pose, speed, acceleration and
+    yaw rate. Not `solvers.InitialState`, the smoother's t0 motion (speed, acceleration, past poses)."""
 
     xy_m: np.ndarray
     heading_rad: float
@@ -91,10 +92,10 @@ def path_yaw_rate(ego: EgoState, index: int = -1, min_step_m: float = 0.5) -> fl
     return float(ego.history_speed_mps[i] * curvature)
 
 
-def initial_state_at(ego: EgoState, index: int = -1) -> InitialState:
+def sim_start_at(ego: EgoState, index: int = -1) -> SimStart:
     """The recorded ego state at history `index` (-1: t0, -2: t0 - 0.5 s), yaw rate from `path_yaw_rate`."""
     i = index % len(HISTORY_TIMES_S)
-    return InitialState(np.array(ego.history_xy_m[i], dtype=np.float64), float(ego.history_heading_rad[i]),
+    return SimStart(np.array(ego.history_xy_m[i], dtype=np.float64), float(ego.history_heading_rad[i]),
                         float(ego.history_speed_mps[i]), float(ego.history_accel_mps2[i]), path_yaw_rate(ego, i))
 
 
@@ -128,7 +129,7 @@ class SimulatedStates:
                                self.reference_xy_m[index], self.reference_heading_rad[index], self.dt_s)
 
 
-def interpolate_plans(plans_xyh: np.ndarray, start: InitialState) -> tuple[np.ndarray, np.ndarray]:
+def interpolate_plans(plans_xyh: np.ndarray, start: SimStart) -> tuple[np.ndarray, np.ndarray]:
     """(K, 8, 3) plans with the start pose prepended, linearly interpolated to (K, 41) at 0.1 s."""
     k = plans_xyh.shape[0]
     poses = np.concatenate([np.broadcast_to(np.r_[start.xy_m, start.heading_rad], (k, 1, 3)), plans_xyh], axis=1)
@@ -141,7 +142,7 @@ def interpolate_plans(plans_xyh: np.ndarray, start: InitialState) -> tuple[np.nd
     return xy, h
 
 
-def simulate_plans(plans_xyh: np.ndarray, start: InitialState, length_m: float,
+def simulate_plans(plans_xyh: np.ndarray, start: SimStart, length_m: float,
                    config: SimConfig | None = None) -> SimulatedStates:
     """Track K plans (K, 8, 3) from `start`; non-finite plans must be replaced by the caller."""
     config = config or SimConfig()
@@ -173,7 +174,7 @@ def simulate_plans(plans_xyh: np.ndarray, start: InitialState, length_m: float,
     return SimulatedStates(centre, heading, out[3], out[4], out[5], yaw_rate, ref_xy, ref_h, dt)
 
 
-def replay_plans(plans_xyh: np.ndarray, start: InitialState, wheelbase_m: float, dt_s: float = DT_S) -> SimulatedStates:
+def replay_plans(plans_xyh: np.ndarray, start: SimStart, wheelbase_m: float, dt_s: float = DT_S) -> SimulatedStates:
     """The interpolated plans as states, untracked: speed and acceleration by finite differences of
     the positions, yaw rate of the headings, steering from the yaw rate."""
     ref_xy, ref_h = interpolate_plans(np.asarray(plans_xyh, dtype=np.float64), start)

@@ -1,8 +1,8 @@
 import numpy as np
 
 from hybridplan.data.synthetic import curve, straight_road
-from hybridplan.sim import InitialState, SimConfig, simulate_plans
-from hybridplan.sim.simulate import initial_state_at, interpolate_plans
+from hybridplan.sim import SimStart, SimConfig, simulate_plans
+from hybridplan.sim.simulate import sim_start_at, interpolate_plans
 from hybridplan.sim.tracker import BatchLQR, LQRParams
 
 
@@ -12,7 +12,7 @@ def _plan(speed, y=0.0):
 
 
 def test_straight_constant_speed_is_tracked_exactly():
-    start = InitialState(np.zeros(2), 0.0, 10.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 10.0, 0.0)
     sim = simulate_plans(_plan(10.0)[None], start, 4.8)
     t = np.arange(41) * 0.1
     np.testing.assert_allclose(sim.xy_m[0, :, 0], 10.0 * t, atol=1e-9)
@@ -23,7 +23,7 @@ def test_straight_constant_speed_is_tracked_exactly():
 
 
 def test_candidates_are_independent_in_a_batch():
-    start = InitialState(np.zeros(2), 0.0, 8.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 8.0, 0.0)
     plans = np.stack([_plan(8.0), _plan(4.0, 1.0), _plan(12.0, -1.0)])
     batch = simulate_plans(plans, start, 4.8)
     for k in range(3):
@@ -32,10 +32,10 @@ def test_candidates_are_independent_in_a_batch():
 
 
 def test_stop_plan_stays_stopped_and_lane_change_converges():
-    start = InitialState(np.zeros(2), 0.0, 0.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 0.0, 0.0)
     sim = simulate_plans(np.zeros((1, 8, 3)), start, 4.8)
     assert np.abs(sim.xy_m).max() < 1e-9
-    start = InitialState(np.zeros(2), 0.0, 10.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 10.0, 0.0)
     sim = simulate_plans(_plan(10.0, 1.0)[None], start, 4.8)
     assert abs(sim.xy_m[0, -1, 1] - 1.0) < 0.2
     assert abs(sim.xy_m[0, -1, 0] - 40.0) < 0.5
@@ -43,13 +43,13 @@ def test_stop_plan_stays_stopped_and_lane_change_converges():
 
 def test_curve_is_followed_within_half_a_metre():
     scene = curve()
-    sim = simulate_plans(scene.truth.ego_future_xyh[None], initial_state_at(scene.ego), scene.ego.length_m)
+    sim = simulate_plans(scene.truth.ego_future_xyh[None], sim_start_at(scene.ego), scene.ego.length_m)
     err = np.linalg.norm(sim.xy_m[0, 5::5] - scene.truth.ego_future_xyh[:, :2], axis=1)
     assert err.max() < 0.5
 
 
 def test_interpolation_prepends_start_and_hits_poses():
-    start = InitialState(np.array([1.0, 2.0]), 0.1, 5.0, 0.0)
+    start = SimStart(np.array([1.0, 2.0]), 0.1, 5.0, 0.0)
     plans = _plan(5.0)[None]
     xy, h = interpolate_plans(plans, start)
     np.testing.assert_allclose(xy[0, 0], [1.0, 2.0])
@@ -85,9 +85,9 @@ def test_lateral_lqr_closed_form_matches_brute_force_linear_model():
 
 def test_initial_state_from_scene():
     scene = straight_road(speed_mps=9.0)
-    st = initial_state_at(scene.ego)
+    st = sim_start_at(scene.ego)
     assert st.speed_mps == 9.0 and st.yaw_rate_radps == 0.0
-    prev = initial_state_at(scene.ego, -2)
+    prev = sim_start_at(scene.ego, -2)
     np.testing.assert_allclose(prev.xy_m, [-4.5, 0.0])
 
 
@@ -111,7 +111,7 @@ def test_rollout_is_controls_then_propagate_number_for_number():
     plans[:, :, 1] = rng.uniform(-3.0, 3.0, (k, 1)) * (t / 4) ** 2
     plans[:, :, 2] = rng.normal(0.0, 0.1, (k, 1)) * t
     plans[0] = 0.0
-    start = InitialState(np.zeros(2), 0.0, 0.1, 0.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 0.1, 0.0, 0.0)
     xy, h = interpolate_plans(plans, start)
     lqr = BatchLQR(xy, h, 0.1, params.wheelbase_m, cfg.lqr_params())
     state0 = np.stack([rng.normal(0, 0.2, k), rng.normal(0, 0.2, k), rng.normal(0, 0.05, k), np.full(k, 0.1),
@@ -126,7 +126,7 @@ def test_rollout_is_controls_then_propagate_number_for_number():
 
 
 def test_replay_tracker_returns_the_interpolated_plan_with_its_derivatives():
-    start = InitialState(np.zeros(2), 0.0, 6.0, 0.0)
+    start = SimStart(np.zeros(2), 0.0, 6.0, 0.0)
     t = np.arange(1, 9) * 0.5
     radius, speed = 30.0, 6.0
     ang = speed * t / radius
