@@ -14,6 +14,7 @@ import numpy as np
 import shapely
 from shapely import STRtree
 
+from hybridplan.geometry import locate_on_polylines
 from hybridplan.scene import Command, Lane, Route, wrap_angle
 
 
@@ -38,16 +39,10 @@ def point_at(xy: np.ndarray, s: float) -> np.ndarray:
 
 
 def project(xy: np.ndarray, point: np.ndarray) -> tuple[float, float]:
-    """Arclength of the closest point of polyline `xy` to `point`, and the distance to it."""
-    a, b = xy[:-1], xy[1:]
-    ab = b - a
-    denom = np.maximum((ab * ab).sum(axis=1), 1e-12)
-    t = np.clip(((point - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
-    closest = a + t[:, None] * ab
-    dist = np.linalg.norm(closest - point, axis=1)
-    i = int(np.argmin(dist))
-    cum = polyline_length(xy)
-    return float(cum[i] + t[i] * np.sqrt(denom[i])), float(dist[i])
+    """Arclength of the closest point of polyline `xy` to `point`, and the distance to it: the scorer's
+    `hybridplan.geometry.locate_on_polylines` on one polyline (GEOS' numbers)."""
+    s, d, _ = locate_on_polylines(xy, np.zeros(1), np.array([len(xy) - 1]), point, np.zeros(1))
+    return float(s[0]), float(d[0])
 
 
 class LaneIndex:

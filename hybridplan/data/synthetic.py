@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hybridplan.lanegraph import project
+from hybridplan.lanegraph import polyline_length, project
 from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, FUTURE_TIMES_S, HISTORY_TIMES_S, AgentFutures, Agents,
                               AgentType, Command, EgoState, Frame, GroundTruth, Lane, LightState, MapData, Route,
                               Scene, TrafficLight)
@@ -62,7 +62,7 @@ def straight(x0: float, x1: float, y: float, n: int = 41) -> np.ndarray:
 
 def _ego_on_path(path_xy: np.ndarray, speed_mps: float, accel_mps2: float = 0.0):
     """History and future poses along a polyline through the origin, at constant acceleration."""
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1))])
+    cum = polyline_length(path_xy)
     s_origin, _ = project(path_xy, np.zeros(2))
 
     def pose(t):
