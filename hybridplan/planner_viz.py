@@ -5,17 +5,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from hybridplan.planner import PlanResult
 from hybridplan.scene import Scene
-from hybridplan.viz import HEAD_COLORS, auto_view, draw_scene, draw_trajectories, save_figure
+from hybridplan.viz import HEAD_COLORS, auto_view, draw_scene, draw_trajectories, new_figure, save_figure
 
 
 def save_plan_figure(scene: Scene, result: PlanResult, out: str | Path,
                      static_anchors_xyh: np.ndarray | None = None) -> Path:
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(15, 6.5), gridspec_kw={"width_ratios": [1.6, 1]})
+    fig = new_figure(figsize=(15, 6.5))
+    ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
     view = auto_view(scene, [result.trajectory_xyh[:, :2], result.candidates_xyh[:, :, :2]])
     draw_scene(ax, scene, view_m=view)
     labels = np.array(result.anchor_source)

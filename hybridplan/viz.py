@@ -1,18 +1,22 @@
-"""Matplotlib views of a scene and of a plan (the paper's Figure 2 layout), in the ego frame."""
+"""Matplotlib views of a scene and of a plan (the paper's Figure 2 layout), in the ego frame.
+
+Figures are `matplotlib.figure.Figure` objects drawn on an Agg canvas (`new_figure`), not pyplot
+figures: they save without a display, and importing or using this module never changes the
+backend a user has chosen.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon as MplPolygon
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
-
-from hybridplan.scene import AgentType, LightState, Scene  # noqa: E402
+from hybridplan.geometry import box_corners
+from hybridplan.scene import AgentType, LightState, Scene
 
 HEAD_COLORS = {"bev": "tab:blue", "objects": "tab:orange", "map": "tab:green", "command": "tab:purple"}
 _AGENT_COLORS = {AgentType.CAR: "tab:blue", AgentType.TRUCK: "navy", AgentType.BUS: "navy",
@@ -20,18 +24,6 @@ _AGENT_COLORS = {AgentType.CAR: "tab:blue", AgentType.TRUCK: "navy", AgentType.B
                  AgentType.STATIC_OBJECT: "dimgray", AgentType.UNKNOWN: "gray"}
 _LIGHT_COLORS = {LightState.RED: "red", LightState.YELLOW: "gold", LightState.GREEN: "green",
                  LightState.UNKNOWN: "gray"}
-
-
-def box_corners(x, y, heading, length, width) -> np.ndarray:
-    """Corners (..., 4, 2) of oriented boxes centred at (x, y), counter-clockwise from front-left."""
-    x, y, heading, length, width = np.broadcast_arrays(*map(np.asarray, (x, y, heading, length, width)))
-    c, s = np.cos(heading), np.sin(heading)
-    local = np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]])
-    dx = local[:, 0] * length[..., None]
-    dy = local[:, 1] * width[..., None]
-    cx = x[..., None] + dx * c[..., None] - dy * s[..., None]
-    cy = y[..., None] + dx * s[..., None] + dy * c[..., None]
-    return np.stack([cx, cy], axis=-1)
 
 
 def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float, float, float, float] | None = None):
@@ -53,14 +45,13 @@ def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float
         ax.plot(*stop.T, color="black", lw=2, zorder=2, label=None if k else "stop line")
     agents = scene.agents
     if len(agents):
-        corners = box_corners(agents.xy_m[:, 0], agents.xy_m[:, 1], agents.heading_rad, agents.length_m,
-                              agents.width_m)
+        corners = box_corners(agents.xy_m, agents.heading_rad, agents.length_m, agents.width_m)
         for k in range(len(agents)):
             color = _AGENT_COLORS[AgentType(int(agents.type[k]))]
             ax.add_patch(MplPolygon(corners[k], closed=True, facecolor=color, alpha=0.5, edgecolor=color, zorder=3))
             ax.arrow(*agents.xy_m[k], *(agents.velocity_mps[k] * 0.5), head_width=0.6, color=color, lw=0.6, zorder=3)
     ego = scene.ego
-    ego_c = box_corners(0.0, 0.0, 0.0, ego.length_m, ego.width_m)
+    ego_c = box_corners(np.zeros(2), 0.0, ego.length_m, ego.width_m)
     ax.add_patch(MplPolygon(ego_c, closed=True, facecolor="tab:red", alpha=0.7, edgecolor="darkred", zorder=5))
     ax.plot(*ego.history_xy_m.T, "o-", color="darkred", ms=2, lw=1, zorder=5, label="ego history")
     if show_truth and scene.truth is not None:
@@ -73,8 +64,7 @@ def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float
             ax.plot(*pts.T, color="tab:blue", lw=0.5, alpha=0.5, zorder=2)
         others = scene.truth.other_agents
         if len(others):
-            corners = box_corners(others.xy_m[:, 0], others.xy_m[:, 1], others.heading_rad, others.length_m,
-                                  others.width_m)
+            corners = box_corners(others.xy_m, others.heading_rad, others.length_m, others.width_m)
             for k in range(len(others)):
                 color = _AGENT_COLORS[AgentType(int(others.type[k]))]
                 ax.add_patch(MplPolygon(corners[k], closed=True, fill=False, edgecolor=color, ls="--", lw=0.6,
@@ -96,21 +86,28 @@ def draw_trajectories(ax, trajectories_xyh: np.ndarray, *, color="gray", lw=0.8,
                 label=label if k == 0 else None)
 
 
+def new_figure(**figure_kw: Any) -> Figure:
+    """A figure on its own Agg canvas (`Figure` keywords: figsize, dpi, ...), outside pyplot."""
+    fig = Figure(**figure_kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def save_scene_figure(scene: Scene, out: str | Path, title: str | None = None) -> Path:
-    fig, ax = plt.subplots(figsize=(9, 7.5))
+    fig = new_figure(figsize=(9, 7.5))
+    ax = fig.subplots()
     draw_scene(ax, scene, view_m=auto_view(scene))
     ax.set_title(title or scene.scene_id, fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     return save_figure(fig, out, dpi=120)
 
 
-def save_figure(fig, out: str | Path, dpi: int = 110) -> Path:
-    """Lay out, write (creating the folder) and close a figure."""
+def save_figure(fig: Figure, out: str | Path, dpi: int = 110) -> Path:
+    """Lay out and write a figure (creating the folder); the format follows the file's suffix."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(out, dpi=dpi)
-    plt.close(fig)
     return out
 
 

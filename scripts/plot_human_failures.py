@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon as MplPolygon
 
 from hybridplan.data.cache import SceneCache
 from hybridplan.scoring.audit import HumanAudit
 from hybridplan.geometry import box_corners
-from hybridplan.viz import auto_view, draw_scene, save_figure
+from hybridplan.viz import auto_view, draw_scene, new_figure, save_figure
 
 
 def _first_failure(table) -> int:
@@ -78,7 +77,8 @@ def main() -> None:
     for cause, picks in examples.items():
         if not picks:
             continue
-        fig, axes = plt.subplots(2, 2, figsize=(12, 10))
+        fig = new_figure(figsize=(12, 10))
+        axes = fig.subplots(2, 2)
         for ax, (row, scene, tracked, replayed) in zip(axes.flat, picks):
             _draw(ax, scene, tracked, replayed)
             ax.set_title(f"{row.stem} t0 step {row.t0_step}: NC {tracked.nc[0]:g} DAC {tracked.dac[0]:g} tracked, "
