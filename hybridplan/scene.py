@@ -91,7 +91,7 @@ def _positive(name: str, value) -> float | np.ndarray:
 
 
 def wrap_angle(angle_rad):
-    """Wrap angles to [-pi, pi)."""
+    """Wrap angles to [-pi, pi). Twin of `solvers.trajectory.wrap_angle` (tests/test_twins.py)."""
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
 
 

@@ -45,7 +45,8 @@ class InitialState:
 
 
 def wrap_angle(angle_rad):
-    """Angles wrapped to [-pi, pi)."""
+    """Angles wrapped to [-pi, pi). Twin of `hybridplan.scene.wrap_angle` (tests/test_twins.py): `solvers`
+    imports nothing from `hybridplan`, and the scene types do not import the solver stage."""
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
 
 
