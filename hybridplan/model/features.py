@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
+from hybridplan.geometry import box_corners
 from hybridplan.model.config import FeatureConfig
 from hybridplan.scene import AgentType, Command, LightState, PolylineType, Scene
 
@@ -65,17 +66,6 @@ def ego_vector(scene: Scene) -> np.ndarray:
     return np.concatenate([
         e.history_xy_m.reshape(-1) / 10.0, e.history_heading_rad, e.history_speed_mps / 10.0,
         e.history_accel_mps2 / 3.0, [e.length_m / 5.0, e.width_m / 2.0]]).astype(np.float32)
-
-
-def _box_corners(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """Corners (N, 4, 2) of oriented boxes."""
-    c, s = np.cos(heading), np.sin(heading)
-    fx, fy = c * length / 2, s * length / 2
-    lx, ly = -s * width / 2, c * width / 2
-    signs = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], dtype=np.float64)
-    cx = xy[:, None, 0] + signs[None, :, 0] * fx[:, None] + signs[None, :, 1] * lx[:, None]
-    cy = xy[:, None, 1] + signs[None, :, 0] * fy[:, None] + signs[None, :, 1] * ly[:, None]
-    return np.stack([cx, cy], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -180,7 +170,7 @@ class Rasterizer:
                 draws[channel[kind]].line(flat, fill=fill, width=2 if kind == PolylineType.STOP_LINE else 1)
         a = scene.agents
         if len(a):
-            corners = self.to_pixels(_box_corners(a.xy_m, a.heading_rad, a.length_m, a.width_m))
+            corners = self.to_pixels(box_corners(a.xy_m, a.heading_rad, a.length_m, a.width_m))
             speed = np.clip(np.linalg.norm(a.velocity_mps, axis=1) / self.speed_scale, 0, 1)
             for box, v in zip(corners, speed):
                 flat = box.reshape(-1).tolist()
@@ -188,7 +178,7 @@ class Rasterizer:
                 draws[6].polygon(flat, fill=int(round(40 + 215 * v)))
         e = scene.ego
         draws[7].line(self.to_pixels(e.history_xy_m).reshape(-1).tolist(), fill=128, width=2)
-        ego_box = _box_corners(np.zeros((1, 2)), np.zeros(1), np.array([e.length_m]), np.array([e.width_m]))
+        ego_box = box_corners(np.zeros((1, 2)), np.zeros(1), np.array([e.length_m]), np.array([e.width_m]))
         draws[7].polygon(self.to_pixels(ego_box[0]).reshape(-1).tolist(), fill=255)
         return np.stack([np.asarray(im, dtype=np.uint8) for im in images])
 

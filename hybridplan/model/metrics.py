@@ -6,7 +6,8 @@ import torch
 
 
 def box_corners(xyh: torch.Tensor, length: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
-    """Corners (..., 4, 2) of oriented boxes centred at xyh[..., :2] with heading xyh[..., 2]."""
+    """Corners (..., 4, 2) of oriented boxes centred at xyh[..., :2] with heading xyh[..., 2]: the torch twin
+    of `hybridplan.geometry.box_corners`, same corner order (tested equal in tests/test_twins.py)."""
     c, s = xyh[..., 2].cos(), xyh[..., 2].sin()
     fx, fy = c * length / 2, s * length / 2
     lx, ly = -s * width / 2, c * width / 2
