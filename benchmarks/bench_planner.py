@@ -1,7 +1,9 @@
-"""Latency of `HybridPlanner.plan()` per scene and per stage on real scenes.
+"""Latency of `HybridPlanner.plan()` per scene and per stage on real scenes, beside `pdm_closed` planning
+the same scenes in the same run (interleaved scene by scene).
 
 Usage: python benchmarks/bench_planner.py [--scenes 200] [--data DIR] [--config FILE]
-Prints a table and, as its last line, one JSON object of the figures. Target: median ≤ 20 ms.
+Prints a table and, as its last line, one JSON object (plan_ms_median, plan_ms_p95, pdm_closed_ms_median,
+stages). Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
 """
 
 from __future__ import annotations
@@ -9,13 +11,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+from pathlib import Path
 
+import numpy as np
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hybridplan.config import default_data_dir
 from hybridplan.data.commonroad import spread_scenes
-from hybridplan.eval.latency import stage_latency
 from hybridplan.planner import HybridPlanner
+from hybridplan.scoring.pdm import PDMClosedPlanner
 
 
 def main() -> int:
@@ -23,19 +30,30 @@ def main() -> int:
     p.add_argument("--scenes", type=int, default=200)
     p.add_argument("--data", default=str(default_data_dir()))
     p.add_argument("--config", default=None)
-    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     args = p.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    scenes = spread_scenes(args.data, args.scenes)
-    planner = HybridPlanner.from_config(args.config)
-    stats = stage_latency(planner, scenes)
+    scenes = [s.observation() for s in spread_scenes(args.data, args.scenes)]
+    planner = HybridPlanner.from_config(args.config)          # sets its torch threads (1 by default)
+    pdm = PDMClosedPlanner(planner.scorer.config)
+    planner.plan(scenes[0])
+    pdm.plan(scenes[0])
+    rows, pdm_ms = [], []
+    for scene in scenes:
+        t = time.perf_counter()
+        res = planner.plan(scene)
+        rows.append({**res.timings_ms, "plan": (time.perf_counter() - t) * 1e3})
+        t = time.perf_counter()
+        pdm.plan(scene)
+        pdm_ms.append((time.perf_counter() - t) * 1e3)
+    stats = {k: {"median_ms": float(np.median([r[k] for r in rows])),
+                 "p95_ms": float(np.percentile([r[k] for r in rows], 95))} for k in rows[0]}
     print(f"{len(scenes)} real scenes, torch threads {torch.get_num_threads()}")
     print(f"{'stage':<12}{'median ms':>10}{'p95 ms':>10}")
     for stage, v in stats.items():
         print(f"{stage:<12}{v['median_ms']:>10.2f}{v['p95_ms']:>10.2f}")
+    print(f"{'pdm_closed':<12}{np.median(pdm_ms):>10.2f}{np.percentile(pdm_ms, 95):>10.2f}   (same scenes, interleaved)")
     out = {"scenes": len(scenes), "plan_ms_median": round(stats["plan"]["median_ms"], 2),
-           "plan_ms_p95": round(stats["plan"]["p95_ms"], 2),
+           "plan_ms_p95": round(stats["plan"]["p95_ms"], 2), "pdm_closed_ms_median": round(float(np.median(pdm_ms)), 2),
+           "pdm_closed_ms_p95": round(float(np.percentile(pdm_ms, 95)), 2),
            "stages": {k: {m: round(x, 2) for m, x in v.items()} for k, v in stats.items() if k != "plan"}}
     print(json.dumps(out))
     return 0
