@@ -12,17 +12,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from hybridplan.config import load_config, to_dict
 from hybridplan.data.cache import SampleRow, SceneCache
 from hybridplan.model.basis import TrajectoryBasis
 from hybridplan.model.heads import SUBSCORE_NAMES
+from hybridplan.model.tensor_cache import cached_tensors
 
 TARGET_CACHE_VERSION = 1
 PDM_PROPOSALS = 15
@@ -38,10 +37,11 @@ def vocabulary_poses(vocabulary: np.ndarray, speed_mps: float) -> np.ndarray:
     return _BASIS.poses(coeffs, torch.full((len(coeffs),), float(speed_mps))).numpy().astype(np.float64)
 
 
-def _init(cache_root: str, scoring_config: str | None, vocabulary: np.ndarray) -> None:
+def _init(cache_root: str, scoring_config: str | None, vocabulary: np.ndarray, pool_process: bool = True) -> None:
     from hybridplan.scoring import EPDMScorer, ScoringConfig
 
-    torch.set_num_threads(1)
+    if pool_process:
+        torch.set_num_threads(1)
     cfg = load_config(ScoringConfig, scoring_config)
     _worker.update(cache=SceneCache(cache_root), eval=EPDMScorer(cfg, "eval"), rank=EPDMScorer(cfg, "rank"),
                    vocabulary=vocabulary)
@@ -79,29 +79,5 @@ def build_subscore_targets(cache: SceneCache, rows: list[SampleRow], vocabulary:
                            workers: int, scoring_config: str | None = None, progress: bool = True,
                            desc: str = "sub-score targets") -> dict[str, torch.Tensor]:
     """Score the candidate set of every row (in parallel) into one tensor file; reuse it if present."""
-    if path.is_file():
-        try:
-            return torch.load(path, weights_only=True)
-        except Exception:
-            path.unlink()
-    chunks = [rows[i:i + 64] for i in range(0, len(rows), 64)]
-    parts = []
-    bar = tqdm(total=len(rows), desc=desc, unit="scene", disable=not progress, mininterval=5)
-    args = (str(cache.root), scoring_config, vocabulary)
-    if workers > 1:
-        with get_context("spawn").Pool(workers, _init, args) as pool:
-            for part in pool.imap(_score, chunks):
-                parts.append(part)
-                bar.update(len(part["cand_mask"]))
-    else:
-        _init(*args)
-        for chunk in chunks:
-            parts.append(_score(chunk))
-            bar.update(len(chunk))
-    bar.close()
-    data = {k: torch.from_numpy(np.concatenate([p[k] for p in parts])) for k in TARGET_KEYS}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(data, tmp)
-    tmp.replace(path)
-    return data
+    return cached_tensors(path, rows, 64, _score, _init, (str(cache.root), scoring_config, vocabulary), workers,
+                          progress, desc)

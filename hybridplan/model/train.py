@@ -18,7 +18,6 @@ import math
 import os
 import sys
 import time
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ from hybridplan.model.features import FEATURE_KEYS, TARGET_KEYS, FeatureExtracto
 from hybridplan.model.metrics import constant_velocity_plan, forecast_metrics, jerk_proxy, plan_metrics
 from hybridplan.model.network import EGO_SPEED_INDEX, AnchDriveNet
 from hybridplan.model.targets import build_subscore_targets, target_cache_path
+from hybridplan.model.tensor_cache import cached_tensors
 
 FEATURE_CACHE_VERSION = 2
 VAL_METRICS = ("ade_m", "fde_m", "min_fde_m", "collision_rate", "top_is_oracle", "jerk_proxy_top",
@@ -73,31 +73,8 @@ def feature_cache_path(features_dir: Path, split: str, rows: list[SampleRow], co
 def build_features(cache: SceneCache, rows: list[SampleRow], config: FeatureConfig, path: Path, workers: int,
                    progress: bool = True, desc: str = "features") -> dict[str, torch.Tensor]:
     """Extract features and targets of `rows` (in parallel) into one tensor file; reuse it if present."""
-    if path.is_file():
-        try:
-            return torch.load(path, weights_only=True)
-        except Exception:
-            path.unlink()
-    chunks = [rows[i:i + 128] for i in range(0, len(rows), 128)]
-    parts: list[dict[str, np.ndarray]] = []
-    bar = tqdm(total=len(rows), desc=desc, unit="scene", disable=not progress, mininterval=5)
-    if workers > 1:
-        with get_context("spawn").Pool(workers, _init_worker, (str(cache.root), to_dict(config))) as pool:
-            for part in pool.imap(_extract, chunks):
-                parts.append(part)
-                bar.update(len(part["command"]))
-    else:
-        _init_worker(str(cache.root), to_dict(config), pool_process=False)
-        for chunk in chunks:
-            parts.append(_extract(chunk))
-            bar.update(len(chunk))
-    bar.close()
-    data = {k: torch.from_numpy(np.concatenate([p[k] for p in parts])) for k in parts[0]}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(data, tmp)
-    tmp.replace(path)
-    return data
+    return cached_tensors(path, rows, 128, _extract, _init_worker, (str(cache.root), to_dict(config)), workers,
+                          progress, desc)
 
 
 class BatchDataset(torch.utils.data.Dataset):
