@@ -25,7 +25,6 @@ from hybridplan.model.tensor_cache import cached_tensors
 
 TARGET_CACHE_VERSION = 1
 PDM_PROPOSALS = 15
-TARGET_KEYS = ("cand_xy", "cand_scores", "cand_mask")
 
 _worker: dict = {}
 _BASIS = TrajectoryBasis()
