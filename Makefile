@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test train bench fuzz wheel clean
+.PHONY: venv demo test train train-ablations bench fuzz wheel clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: $(STAMP)
 
 train: $(STAMP)
 	$(PY) scripts/train_checkpoints.py
+
+# Table 2's dynamic-head ablations (about 15 minutes each on 2 CPU cores; reuses train's cache and features)
+train-ablations: $(STAMP)
+	$(PY) scripts/train_checkpoints.py --only ablations
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done

@@ -1,5 +1,5 @@
 """AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps),
-feature extraction ms, peak memory, and with a dataset cache the val figures of the top mode (FDE, jerk
+feature extraction ms, peak memory, the inference noise in metres per pose, and with a dataset cache the val figures of the top mode (FDE, jerk
 proxy, how often it is the oracle mode) and min-over-modes FDE. Last line: one JSON object.
 
     python benchmarks/bench_model.py [--checkpoint checkpoints/anchdrive.pt] [--repeats 50]
@@ -73,10 +73,10 @@ def main(argv=None) -> int:
     with torch.inference_mode():
         noise1 = policy.noise(scenes[:1])
         for steps in range(1, 6):
-            net_ms = _ms(lambda: policy.net.sample(batch1, steps, noise1, max(steps - 1, policy.inference_t)),
+            net_ms = _ms(lambda: policy.net.sample(batch1, steps, noise1, max(steps, policy.inference_t)),
                          args.repeats)
             policy.denoising_steps = steps
-            policy.inference_t = max(steps - 1, policy.inference_t)
+            policy.inference_t = max(steps, policy.inference_t)
             total_ms = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
             rows.append((steps, net_ms, total_ms))
         policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
@@ -98,17 +98,21 @@ def main(argv=None) -> int:
           f"propose incl. features {total64 / 64:.2f} ms per scene")
     print(f"peak RSS {peak_mb:.0f} MB (at start of timing {rss0 / 1024:.0f} MB)")
     print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1")
+    noise_m = {str(t): round(policy.net.inference_noise_m(t), 3) for t in (0, 2, 4, 8, 16, 50)}
+    print(f"inference noise, RMS m per pose about the anchor, by t: {noise_m}")
     if val:
         print(f"val ({val['val_samples']} samples): top-mode FDE {val['val_top_fde_m']:.2f} m, min FDE "
               f"{val['val_min_fde_m']:.2f} m, top mode = oracle {100 * val['top_is_oracle_fraction']:.1f} %, "
-              f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³")
+              f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³ (human futures {val['jerk_proxy_human']:.2f})")
     print(json.dumps({"params": params, "ms_batch1": round(b1, 3),
                       "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),
                       "ms_batch1_by_steps": {str(s): round(t, 3) for s, _, t in rows},
                       "peak_rss_mb": round(peak_mb, 1), "checkpoint": source,
-                      **{k: val.get(k) for k in ("jerk_proxy_top", "val_top_fde_m", "val_min_fde_m",
+                      "inference_t": policy.inference_t, "inference_noise_m_by_t": noise_m,
+                      **{k: val.get(k) for k in ("jerk_proxy_top", "jerk_proxy_human", "val_top_fde_m",
+                                                 "val_min_fde_m",
                                                  "top_is_oracle_fraction", "val_samples")}}))
     return 0
 
@@ -116,6 +120,7 @@ def main(argv=None) -> int:
 def _val_figures(policy: AnchDrivePolicy, data: str, n: int) -> dict:
     """Top-mode FDE, min FDE, oracle fraction and jerk proxy on evenly spread val samples (one thread)."""
     from hybridplan.data.cache import SceneCache
+    from hybridplan.model.metrics import jerk_proxy
     from hybridplan.model.train import evaluate
 
     cache = SceneCache(data)
@@ -125,7 +130,9 @@ def _val_figures(policy: AnchDrivePolicy, data: str, n: int) -> dict:
     fx = policy.features
     batch = collate([fx(s.observation()) for s in scenes], [fx.targets(s) for s in scenes])
     m = evaluate(policy.net, batch, policy.device, policy.denoising_steps, policy.seed)
-    return {"jerk_proxy_top": round(m["jerk_proxy_top"], 3), "val_top_fde_m": round(m["fde_m"], 3),
+    human = float(jerk_proxy(batch["future_xyh"][..., :2].float()))
+    return {"jerk_proxy_top": round(m["jerk_proxy_top"], 3), "jerk_proxy_human": round(human, 3),
+            "val_top_fde_m": round(m["fde_m"], 3),
             "val_min_fde_m": round(m["min_fde_m"], 3), "top_is_oracle_fraction": round(m["top_is_oracle"], 4),
             "val_samples": len(rows)}
 

@@ -16,6 +16,7 @@ plausibility:               # implausible plans rank last, whatever their scores
 scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)
   enabled: true
   config: configs/scoring.yaml
+  robust: false             # the rank-mode robust rule (several futures per agent); null = the scoring config's (val: docs/RESULTS.md)
 ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confidence * model score
   EP: 5.0
   TTC: 5.0
@@ -26,9 +27,9 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   use_previous_plan: true   # rank EC against the plan from 0.5 s earlier when the caller passes it
   gates: [NC, DAC, DDC, TLC]  # metric names (upper case); at least one of EP..EC must be > 0
 learned:                    # what the model knows, in the ranking (issue #12)
-  forecasts: true           #   rank NC/TTC against the model's agent forecasts (scoring.yaml's robust rule)
+  forecasts: false          #   rank NC/TTC against the model's agent forecasts instead of the rule's (val: docs/RESULTS.md)
   # learned sub-scores: u = rule^(1 - blend) * learned^blend
-  blend: {}                 #   per metric (NC, DAC, DDC, TLC, EP, TTC, LK, HC); unnamed metrics: the rule alone
+  blend: {NC: 0.5, TTC: 0.5}  # per metric (NC, DAC, DDC, TLC, EP, TTC, LK, HC); unnamed: the rule alone (val: docs/RESULTS.md)
 smoother:                   # OSQP comfort smoother on the winner
   enabled: true
   config: configs/solver.yaml

@@ -94,25 +94,34 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def parse_overrides(items: Sequence[str]) -> dict:
-    """`["a.b=1", "c=[1,2]"]` → nested dict; values parsed as YAML scalars."""
-    out: dict = {}
+def _override(item: str) -> tuple[list[str], Any]:
+    """`"a.b=1"` → (["a", "b"], 1); the value parsed as YAML."""
+    if "=" not in item:
+        raise ConfigError(f"override {item!r}: expected key=value")
+    key, raw = item.split("=", 1)
+    parts = key.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"override {item!r}: empty key segment")
+    try:
+        return parts, yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {item!r}: value is not valid YAML ({_one_line(exc)})") from None
+
+
+def apply_overrides(data: Mapping, items: Sequence[str]) -> dict:
+    """`data` with each `key=value` set at its dotted path, in order. A mapping value replaces what is
+    there (`learned.blend={}` clears the blend; `learned.blend.NC=0` changes one entry)."""
+    out = dict(data)
     for item in items:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r}: expected key=value")
-        key, raw = item.split("=", 1)
+        parts, value = _override(item)
         node = out
-        parts = key.strip().split(".")
-        if not all(parts):
-            raise ConfigError(f"override {item!r}: empty key segment")
         for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
+            child = node.get(part, {})
+            if not isinstance(child, Mapping):
                 raise ConfigError(f"override {item!r}: {part!r} was given a value earlier and has no keys")
-        try:
-            node[parts[-1]] = yaml.safe_load(raw)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"override {item!r}: value is not valid YAML ({_one_line(exc)})") from None
+            node[part] = dict(child)
+            node = node[part]
+        node[parts[-1]] = value
     return out
 
 
@@ -139,8 +148,8 @@ def load_config(schema: type[M], source: str | Path | Mapping | None = None,
         data = read_yaml(source)
         origin = str(source)
     if overrides:
-        extra = parse_overrides(overrides) if not isinstance(overrides, Mapping) else dict(overrides)
-        data = deep_merge(data, extra)
+        data = (deep_merge(data, overrides) if isinstance(overrides, Mapping)
+                else apply_overrides(data, overrides))
     try:
         return schema.model_validate(data)
     except ValidationError as exc:

@@ -73,6 +73,10 @@ class PlausibilityStage(StrictModel):
 class ScorerStage(StrictModel):
     enabled: bool = True
     config: str = "configs/scoring.yaml"
+    robust: bool | None = False
+    """The rank-mode robust rule (several futures per agent, `docs/scoring.md`) for this planner's
+    ranking; null keeps the scoring config's `robust.enabled`. Off by the val choice (docs/RESULTS.md):
+    with the learned NC and TTC in the ranking, each agent's most likely future scored best."""
 
 
 class RankingWeights(StrictModel):
@@ -117,10 +121,12 @@ class LearnedStage(StrictModel):
     """How the model's learned sub-scores enter the ranking (issue #12): per metric the weight λ of the
     learned probability in the geometric blend with the rule score. Metrics not named keep the rule."""
 
-    forecasts: bool = True
-    """Rank-mode NC and TTC judged against the model's multimodal agent forecasts (the scorer's robust
-    rule: every mode above `robust.min_probability`); agents it does not forecast keep the rule's."""
-    blend: dict[str, float] = Field(default_factory=dict)
+    forecasts: bool = False
+    """Rank-mode NC and TTC judged against the model's multimodal agent forecasts (with the robust rule:
+    every mode above `robust.min_probability`); agents it does not forecast keep the rule's. Off by the
+    val choice (docs/RESULTS.md): the lane-following rule's futures ranked better."""
+    blend: dict[str, float] = Field(default_factory=lambda: {"NC": 0.5, "TTC": 0.5})
+    """Chosen on val (docs/RESULTS.md): the learned NC and TTC at half weight; the rule alone elsewhere."""
 
     @field_validator("blend")
     @classmethod
@@ -216,7 +222,8 @@ class HybridPlanner:
                 self.model_error = f"{type(exc).__name__}: {exc}"
         from hybridplan.scoring import EPDMScorer, ScoringConfig
 
-        self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config)), mode="rank")
+        robust = [] if config.scorer.robust is None else [f"robust.enabled={str(config.scorer.robust).lower()}"]
+        self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
         self.smoother = None
         if config.smoother.enabled:
             from solvers import ComfortBounds, KinematicSmoother, SolverConfig

@@ -1,8 +1,8 @@
-"""Reproduce the shipped checkpoints: AnchDrive, the static-anchors baseline, the dynamic-head ablations
-of Table 2 and the ego-status MLP (`make train`).
+"""Reproduce the shipped checkpoints: AnchDrive, the static-anchors baseline and the ego-status MLP
+(`make train`), and the dynamic-head ablations of Table 2 (`--only ablations`, `make train-ablations`).
 
     python scripts/train_checkpoints.py [--data CACHE] [--source DIR ...] [--runs runs] [--out checkpoints]
-        [--only anchdrive static_anchors heads_bev heads_bev_objects heads_bev_objects_map ego_mlp]
+        [--only anchdrive static_anchors ego_mlp | ablations | heads_bev heads_bev_objects heads_bev_objects_map]
         [--seed N] [--epochs N] [--max-samples N] [key=value ...]
 
 Without --data a dataset cache is built under RUNS/cache from --source (default: the shared CommonRoad
@@ -43,6 +43,9 @@ MODELS = {
 }
 """name → (config, overrides, sub-folder of OUT). The ablations add dynamic heads cumulatively to the
 static anchors, with every other setting of anchdrive.yaml (Table 2)."""
+SHIPPED = ("anchdrive", "static_anchors", "ego_mlp")
+"""What `make train` trains (Table 1); `make train-ablations` trains ABLATIONS (Table 2)."""
+ABLATIONS = ("heads_bev", "heads_bev_objects", "heads_bev_objects_map")
 
 
 def default_sources() -> list[Path]:
@@ -57,7 +60,8 @@ def parse_args(argv):
     p.add_argument("--source", nargs="+", help="data folders for the cache (default: shared CommonRoad and SinD)")
     p.add_argument("--runs", default=str(ROOT / "runs"))
     p.add_argument("--out", default=str(ROOT / "checkpoints"))
-    p.add_argument("--only", nargs="+", choices=[*MODELS, "ego_mlp"], default=[*MODELS, "ego_mlp"])
+    p.add_argument("--only", nargs="+", choices=[*MODELS, "ego_mlp", "ablations"], default=list(SHIPPED),
+                   help=f"models to train (default: {' '.join(SHIPPED)}; 'ablations' = {' '.join(ABLATIONS)})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int)
     p.add_argument("--max-samples", type=int)
@@ -83,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_samples:
         extra.append(f"train.max_samples={args.max_samples}")
     tag = "" if args.seed == 0 else f"-seed{args.seed}"
-    for name in args.only:
+    names = [n for name in args.only for n in (ABLATIONS if name == "ablations" else (name,))]
+    for name in names:
         if name == "ego_mlp":
             rc = ego_mlp.main(["--data", str(data), "--out", str(out / "ego_mlp.pt"),
                                "--config", str(CONFIGS / "ego_mlp.yaml")])

@@ -84,3 +84,17 @@ def test_a_changed_value_or_a_missing_key_is_noticed(tmp_path):
     missing.write_text("\n".join(line for line in shipped.splitlines() if not line.startswith("stride_s:")))
     assert load_config(DataConfig, missing) == DataConfig()
     assert _key_paths(read_yaml(missing)) != _key_paths(DataConfig().model_dump(mode="json"))
+
+
+def test_overrides_set_dotted_paths_and_a_mapping_replaces():
+    from hybridplan.config import ConfigError
+    from hybridplan.planner import PlannerConfig
+
+    base = {"learned": {"blend": {"NC": 0.5, "TTC": 0.5}}}
+    assert load_config(PlannerConfig, base, ["learned.blend={}"]).learned.blend == {}
+    assert load_config(PlannerConfig, base, ["learned.blend={EP: 0.3}"]).learned.blend == {"EP": 0.3}
+    assert load_config(PlannerConfig, base, ["learned.blend.EP=0.3"]).learned.blend == {"NC": 0.5, "TTC": 0.5,
+                                                                                        "EP": 0.3}
+    assert base == {"learned": {"blend": {"NC": 0.5, "TTC": 0.5}}}, "the source is not modified"
+    with pytest.raises(ConfigError, match="'model' was given a value earlier"):
+        load_config(PlannerConfig, None, ["model=1", "model.enabled=false"])

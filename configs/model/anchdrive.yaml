@@ -7,7 +7,7 @@ features:
 norm: {margin: 1.2}
 network: {d_model: 64, num_heads: 4, bev_channels: [32, 32, 64], decoder_layers: 2, ffn_mult: 2, dropout: 0.1}
 anchors: {num_static: 16, dynamic_heads: [bev, objects, map, command], kmeans_seed: 0}
-diffusion: {train_timesteps: 1000, beta_start: 1.0e-4, beta_end: 0.02, train_max_t: 50, inference_t: 8,
+diffusion: {train_timesteps: 1000, beta_start: 1.0e-4, beta_end: 0.02, train_max_t: 50, inference_t: 2,
             denoising_steps: 2}
 loss: {score: ce, positive: static, score_weight: 1.0, traj_weight: 1.0, dynamic_wta_weight: 1.0,
        dynamic_all_weight: 0.1, forecast_weight: 0.5, subscore_weight: 1.0}

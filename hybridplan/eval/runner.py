@@ -314,6 +314,8 @@ HEAD_ABLATION = (("none", "static_anchors.pt"), ("+BEV", "ablation/heads_bev.pt"
                  ("+command", "anchdrive.pt"))
 """Table 2's rows and their checkpoints, relative to a checkpoint folder (`checkpoints/` for seed 0)."""
 SEED_MARK = " seed "
+STEPS_ABLATION_T = 8
+"""Table 3's truncation level: 1 to 5 DDIM steps all fit below it (the shipped default t = 2 fits 1 or 2)."""
 
 
 def split_planner_list(text: str) -> list[str]:
@@ -344,8 +346,8 @@ def planners_for(args: Namespace) -> tuple[list[str], dict[str, str], str]:
                 labels[spec] = label if len(dirs) == 1 else f"{label}{SEED_MARK}{i}"
         return specs, labels, "Dynamic heads"
     if args.ablation == "steps":
-        specs = [f"anchdrive:steps={k}" for k in range(1, 6)]
-        return specs, {s: s.split("=")[1] for s in specs}, "Steps"
+        specs = [f"anchdrive:steps={k},t={STEPS_ABLATION_T}" for k in range(1, 6)]
+        return specs, {s: str(k) for k, s in enumerate(specs, 1)}, f"Steps (t = {STEPS_ABLATION_T})"
     specs = split_planner_list(args.planners)
     if not specs:
         raise EvalError("--planners: no planner named")

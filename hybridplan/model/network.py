@@ -227,6 +227,13 @@ class AnchDriveNet(nn.Module):
         """(x, y, heading) poses (B, M, 8, 3), heading from the analytic velocity."""
         return self.basis.poses(self.norm.denormalise(coeffs_n), ctx.speed_mps[:, None])
 
+    def inference_noise_m(self, t: int) -> float:
+        """Expected RMS distance (m) per pose between an anchor and the decoder's noisy start at timestep
+        `t` (the scaled sample x_t / sqrt(ᾱ_t)): sqrt((1 − ᾱ_t) / ᾱ_t) · sqrt(Σ scale² / 8), since the basis
+        is orthonormal at the 8 pose times."""
+        a = float(self.scheduler.alpha_bar(int(t), self.norm.scale))
+        return ((1 - a) / a) ** 0.5 * float((self.norm.scale ** 2).sum() / 8) ** 0.5
+
     def hybrid_anchors(self, ctx: Context) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Normalised coefficients of the static anchors followed by the dynamic ones (B, M, 4, 2),
         and the dynamic part alone."""

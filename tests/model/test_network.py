@@ -269,3 +269,17 @@ def test_dynamic_modes_inherit_the_prior_of_their_nearest_static_anchor():
     assert torch.allclose(prior[0, k:], static[[3, 0, 1, 2]])
     other = AnchDrivePolicy.from_config(_tiny(**{"loss.positive": "anchor"})).net
     assert torch.equal(other.imitation_prior(scores, xy), scores)
+
+
+def test_inference_noise_in_metres_matches_sampled_noise(scenes):
+    net = _net(_tiny(), scenes)
+    torch.manual_seed(1)
+    anchor = torch.zeros(20000, 4, 2)
+    speed = torch.full((20000,), 8.0)
+    for t in (0, 8, 50):
+        x_t = net.scheduler.add_noise(anchor, torch.randn_like(anchor), t)
+        start = x_t / net.scheduler.alpha_bar(t, x_t).sqrt()
+        moved = net.basis.points(net.norm.denormalise(start), speed) - net.basis.points(anchor, speed)
+        rms = moved.square().sum(-1).mean().sqrt().item()
+        assert rms == pytest.approx(net.inference_noise_m(t), rel=0.02, abs=1e-9)
+    assert net.inference_noise_m(0) < net.inference_noise_m(8) < net.inference_noise_m(50)

@@ -66,7 +66,7 @@ def test_model_failure_falls_back_to_pdm(monkeypatch):
     def boom(_):
         raise RuntimeError("forced")
 
-    monkeypatch.setattr(planner.policy, "propose_batch", boom)
+    monkeypatch.setattr(planner.policy, "run", boom)
     result = planner.plan(synthetic.straight_road())
     _check(result)
     assert result.proposal_source == "pdm_closed"
@@ -83,12 +83,14 @@ def test_missing_checkpoint_falls_back(tmp_path):
 
 def test_non_finite_model_output_falls_back(monkeypatch):
     planner = HybridPlanner.from_config()
-    real = planner.policy.propose_batch
+    real = planner.policy.run
 
     def nan_props(scenes):
-        return [replace(p, trajectories_xyh=np.full_like(p.trajectories_xyh, np.nan)) for p in real(scenes)]
+        out = real(scenes)
+        out.proposals = [replace(p, trajectories_xyh=np.full_like(p.trajectories_xyh, np.nan)) for p in out.proposals]
+        return out
 
-    monkeypatch.setattr(planner.policy, "propose_batch", nan_props)
+    monkeypatch.setattr(planner.policy, "run", nan_props)
     result = planner.plan(synthetic.straight_road())
     _check(result)
     assert "model_output_not_finite" in result.fallbacks

@@ -84,7 +84,7 @@ def test_only_implausible_proposals_leave_the_brake_candidate(scorer, monkeypatc
                                                    f"scorer.enabled={scorer}"])
     backwards = np.stack([np.column_stack([-2.0 * FUTURE_TIMES_S * k, np.zeros(8), np.full(8, np.pi)])
                           for k in (1, 2, 3)])
-    monkeypatch.setattr(planner, "_fallback_proposals", lambda scene, fallbacks: (backwards, "pdm_closed"))
+    monkeypatch.setattr(planner, "_fallback_proposals", lambda scene, fallbacks, forecast=None: (backwards, "pdm_closed"))
     scene = synthetic.straight_road(speed_mps=8.0)
     result = planner.plan(scene)
     assert result.plausible.tolist() == [False, False, False, True]
@@ -137,10 +137,10 @@ def test_scoring_that_fails_with_the_previous_plan_keeps_the_gates(monkeypatch):
     planner = HybridPlanner.from_config(overrides=["smoother.enabled=false"])
     real = planner.scorer.score
 
-    def fails_with_previous(scene, plans, previous=None):
+    def fails_with_previous(scene, plans, previous=None, forecast=None):
         if previous is not None:
             raise RuntimeError("forced")
-        return real(scene, plans)
+        return real(scene, plans, forecast=forecast)
 
     monkeypatch.setattr(planner.scorer, "score", fails_with_previous)
     scene = synthetic.stopped_car(distance_m=25.0, speed_mps=8.0)
