@@ -33,7 +33,7 @@ class RasterConfig(StrictModel):
 class TokenConfig(StrictModel):
     max_objects: int = Field(32, ge=1, le=256)
     max_polylines: int = Field(64, ge=1, le=512)
-    points_per_polyline: int = Field(20, ge=2, le=100)
+    points_per_polyline: int = Field(10, ge=2, le=100)
     polyline_max_length_m: float = Field(30.0, gt=0)
     """Polylines longer than this are cut into pieces before resampling, so 20 points stay dense."""
     max_collision_agents: int = Field(64, ge=1, le=512)
@@ -46,28 +46,22 @@ class FeatureConfig(StrictModel):
 
 
 class NormConfig(StrictModel):
-    """Fixed ranges that map trajectory x, y (ego frame, m) to [-1, 1] for the diffusion."""
+    """The diffusion's normalisation of residual coefficients (`model/anchors.py`): per dimension the
+    largest |a| over the static anchors times `margin`; computed at training, stored in the checkpoint."""
 
-    x_range_m: tuple[float, float] = (-2.0, 82.0)
-    y_range_m: tuple[float, float] = (-32.0, 32.0)
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        for name in ("x_range_m", "y_range_m"):
-            lo, hi = getattr(self, name)
-            if not hi > lo:
-                raise ValueError(f"{name}: upper bound must exceed lower bound, got {(lo, hi)}")
-        return self
+    margin: float = Field(1.2, ge=1.0, le=3.0)
 
 
 class NetworkConfig(StrictModel):
     d_model: int = Field(64, ge=8, le=512)
     num_heads: int = Field(4, ge=1, le=16)
-    bev_channels: tuple[int, int, int] = (16, 32, 64)
-    """CNN widths at strides 2, 4 and 8; the BEV feature map is (d_model, size/8, size/8)."""
+    bev_channels: tuple[int, int, int] = (32, 32, 64)
+    """CNN widths of the stride-4 stem, the next layer and the stride-8 layers; the BEV feature map is
+    (d_model, size/8, size/8)."""
     decoder_layers: int = Field(2, ge=1, le=6)
     ffn_mult: int = Field(2, ge=1, le=8)
-    dropout: float = Field(0.0, ge=0, lt=1)
+    dropout: float = Field(0.1, ge=0, lt=1)
+    """Dropout on attention weights and feed-forward outputs (training only)."""
 
     @model_validator(mode="after")
     def _heads_divide(self):
@@ -98,28 +92,62 @@ class DiffusionConfig(StrictModel):
     beta_end: float = Field(0.02, gt=0)
     train_max_t: int = Field(50, ge=1)
     """Training noises the anchors at t uniform in [0, train_max_t)."""
-    inference_t: int = Field(8, ge=1)
-    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to 0."""
+    inference_t: int = Field(8, ge=0)
+    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to the clean end."""
     denoising_steps: int = Field(2, ge=1, le=5)
 
     @model_validator(mode="after")
     def _within(self):
         if self.train_max_t > self.train_timesteps or self.inference_t >= self.train_timesteps:
             raise ValueError("train_max_t and inference_t must lie within train_timesteps")
-        if self.denoising_steps > self.inference_t:
-            raise ValueError(f"denoising_steps {self.denoising_steps} exceeds inference_t {self.inference_t}")
+        if self.denoising_steps > max(1, self.inference_t + 1):
+            raise ValueError(f"denoising_steps {self.denoising_steps} do not fit below inference_t {self.inference_t}")
         return self
 
 
 class LossConfig(StrictModel):
     score: Literal["ce", "focal"] = "ce"
     """Mode score loss: softmax cross-entropy over the modes or sigmoid focal (γ 2, α 0.25)."""
+    positive: Literal["anchor", "static", "prediction"] = "static"
+    """The positive mode: the hybrid anchor closest to the human future, the closest static anchor
+    (DiffusionDrive), or the mode whose refined output is closest."""
     score_weight: float = Field(1.0, ge=0)
     traj_weight: float = Field(1.0, ge=0)
-    heading_weight: float = Field(1.0, ge=0)
     dynamic_wta_weight: float = Field(1.0, ge=0)
     dynamic_all_weight: float = Field(0.1, ge=0)
     """Small L1 term on every dynamic head, so no head is left untrained by winner-takes-all."""
+    forecast_weight: float = Field(0.5, ge=0)
+    """Agent forecasts: winner-takes-all L1 over modes plus cross-entropy on the winning mode."""
+    subscore_weight: float = Field(1.0, ge=0)
+    """Learned sub-scores: binary cross-entropy against the cached eval-mode scorer targets."""
+
+
+class ForecastConfig(StrictModel):
+    """Agent forecasts on the sparse branch: object tokens attend to each other, the map and the BEV."""
+
+    enabled: bool = True
+    modes: int = Field(6, ge=1, le=16)
+    layers: int = Field(1, ge=1, le=4)
+    median_weight: float = Field(1.0, ge=0)
+    """Weight of a plain L1 on mode 0, which makes it the single best forecast (the conditional median)."""
+
+
+class SubScoreConfig(StrictModel):
+    """Learned EPDMS sub-scores (NC, DAC, DDC, TLC, EP, TTC, LK, HC) of any candidate trajectory."""
+
+    enabled: bool = True
+    vocabulary: int = Field(64, ge=1, le=1024)
+    """Residual k-means trajectories scored per training sample (beside the PDM proposals and the human)."""
+    train_candidates: int = Field(16, ge=1, le=1024)
+    """Candidates per sample (drawn at random from the scored set at every step) the head trains on."""
+
+
+class SelectionConfig(StrictModel):
+    """How the model's own top mode is chosen: `imitation` (the mode score alone) or `learned`
+    (log mode score × `imitation_weight` + log of the EPDMS formula over the learned sub-scores)."""
+
+    rule: Literal["imitation", "learned"] = "learned"
+    imitation_weight: float = Field(0.1, ge=0)
 
 
 class TrainConfig(StrictModel):
@@ -137,6 +165,14 @@ class TrainConfig(StrictModel):
     num_workers: int = Field(0, ge=0)
     feature_workers: int = Field(2, ge=1)
     threads: int | None = Field(None, ge=1)
+    mirror_prob: float = Field(0.5, ge=0, le=1)
+    """Probability that a training sample is mirrored left-right (y → -y, LEFT ↔ RIGHT command)."""
+    patience: int | None = Field(3, ge=1)
+    """Early stopping: stop after this many validations without a better `early_stop_metric`; the
+    exported checkpoint is the best one (None: train every epoch, keep the best)."""
+    early_stop_metric: Literal["min_fde_m", "ade_m", "subscore_bce"] = "min_fde_m"
+    """The val metric (lower is better) that picks the best epoch: min-over-modes FDE by default, as the
+    top mode's ADE moves with the selection rule, not only with what the model learns."""
 
 
 class ModelConfig(StrictModel):
@@ -147,4 +183,7 @@ class ModelConfig(StrictModel):
     anchors: AnchorConfig = Field(default_factory=AnchorConfig)
     diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
     loss: LossConfig = Field(default_factory=LossConfig)
+    forecast: ForecastConfig = Field(default_factory=ForecastConfig)
+    subscores: SubScoreConfig = Field(default_factory=SubScoreConfig)
+    selection: SelectionConfig = Field(default_factory=SelectionConfig)
     train: TrainConfig = Field(default_factory=TrainConfig)

@@ -8,15 +8,19 @@ import torch
 from torch import nn
 
 from hybridplan.model.config import FeatureConfig, NetworkConfig
-from hybridplan.model.features import EGO_DIM, NUM_POLYLINE_TYPES, OBJECT_DIM, RASTER_CHANNELS
+from hybridplan.model.features import EGO_DIM, NO_LIGHT, NUM_POLYLINE_TYPES, OBJECT_DIM, RASTER_CHANNELS
 
 
-def mlp(dims: list[int], last_act: bool = False) -> nn.Sequential:
+def mlp(dims: list[int], last_act: bool = False, zero_last: bool = False) -> nn.Sequential:
+    """Linear layers with ReLU between them; `zero_last` initialises the last layer to output 0."""
     layers: list[nn.Module] = []
     for i in range(len(dims) - 1):
         layers.append(nn.Linear(dims[i], dims[i + 1]))
         if i < len(dims) - 2 or last_act:
             layers.append(nn.ReLU(inplace=True))
+    if zero_last:
+        nn.init.zeros_(layers[-1 if not last_act else -2].weight)
+        nn.init.zeros_(layers[-1 if not last_act else -2].bias)
     return nn.Sequential(*layers)
 
 
@@ -34,18 +38,20 @@ class BEVEncoder(nn.Module, ABC):
 
 
 class RasterBEVEncoder(BEVEncoder):
-    """Small strided CNN over the uint8 BEV raster: strides 2, 4, 8 (128 px → 16 × 16 cells)."""
+    """Small CNN over the uint8 BEV raster: a 4 × 4 patch stem (stride 4), a 3 × 3 layer, a strided
+    3 × 3 layer (stride 8 in all: 128 px → 16 × 16 cells) and one more 3 × 3 layer. The stem keeps
+    the cost low: no full-resolution activations are stored for the backward pass."""
 
     def __init__(self, net: NetworkConfig, features: FeatureConfig):
         super().__init__()
         c1, c2, c3 = net.bev_channels
         cin = len(RASTER_CHANNELS)
 
-        def block(a, b, stride):
-            return [nn.Conv2d(a, b, 3, stride, 1, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+        def block(a, b, k, stride, pad):
+            return [nn.Conv2d(a, b, k, stride, pad, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
 
-        self.net = nn.Sequential(*block(cin, c1, 2), *block(c1, c2, 2), *block(c2, c2, 1), *block(c2, c3, 2),
-                                 *block(c3, c3, 1), nn.Conv2d(c3, net.d_model, 1))
+        self.net = nn.Sequential(*block(cin, c1, 4, 4, 0), *block(c1, c2, 3, 1, 1), *block(c2, c3, 3, 2, 1),
+                                 *block(c3, c3, 3, 1, 1), nn.Conv2d(c3, net.d_model, 1))
 
     def forward(self, batch):
         return self.net(batch["raster"].float() * (1.0 / 255.0))
@@ -63,18 +69,20 @@ class ObjectEncoder(nn.Module):
 
 
 class MapEncoder(nn.Module):
-    """PointNet-style polyline encoder: per-point MLP on (x, y, dx, dy), max-pool, + type embedding."""
+    """PointNet-style polyline encoder: per-point MLP on (x, y, dx, dy), max-pool, + embeddings of
+    the polyline type and of the t0 state of the light governing its lane (or none)."""
 
     def __init__(self, d: int):
         super().__init__()
         self.point = mlp([4, d, d], last_act=True)
         self.kind = nn.Embedding(NUM_POLYLINE_TYPES, d)
+        self.light = nn.Embedding(NO_LIGHT + 1, d)
         self.out = mlp([2 * d, d, d])
 
-    def forward(self, points: torch.Tensor, kinds: torch.Tensor) -> torch.Tensor:
+    def forward(self, points: torch.Tensor, kinds: torch.Tensor, lights: torch.Tensor) -> torch.Tensor:
         d = torch.diff(points, dim=-2, prepend=points[..., :1, :])
         f = self.point(torch.cat([points, d * 10.0], dim=-1)).amax(dim=-2)
-        return self.out(torch.cat([f, self.kind(kinds)], dim=-1))
+        return self.out(torch.cat([f, self.kind(kinds) + self.light(lights)], dim=-1))
 
 
 class EgoEncoder(nn.Module):

@@ -5,7 +5,7 @@ from hybridplan.config import load_config
 from hybridplan.model.config import FeatureConfig, ModelConfig
 from hybridplan.model.features import (EGO_DIM, OBJECT_DIM, RASTER_CHANNELS, FeatureExtractor, collate,
                                        resample_polylines)
-from hybridplan.scene import PolylineType
+from hybridplan.scene import AgentType, PolylineType
 
 
 def test_shapes_and_masks(scenes):
@@ -19,7 +19,7 @@ def test_shapes_and_masks(scenes):
     assert f.objects.shape == (t.max_objects, OBJECT_DIM)
     assert f.objects_mask.sum() == min(len(scene.agents), t.max_objects)
     assert np.all(f.objects[~f.objects_mask] == 0)
-    assert np.all(f.objects[f.objects_mask, 8:].sum(1) == 1)
+    assert np.all(f.objects[f.objects_mask, 8:8 + len(AgentType)].sum(1) == 1)
     n_map = f.map_mask.sum()
     assert 0 < n_map <= t.max_polylines
     assert f.map_points.shape == (t.max_polylines, t.points_per_polyline, 2)
@@ -45,8 +45,28 @@ def test_agent_box_lands_in_raster(scenes):
     inside = (np.abs(scene.agents.xy_m[:, 1]) < 20) & (scene.agents.xy_m[:, 0] > -10) & (scene.agents.xy_m[:, 0] < 40)
     xy = scene.agents.xy_m[np.argmax(inside)]
     u, v = np.floor(r.to_pixels(xy) + 0.5).astype(int)
-    assert f.raster[4, v, u] == 255
-    assert f.raster[4].sum() < f.raster[0].sum() or f.raster[0].sum() == 0
+    box = RASTER_CHANNELS.index("agent_box")
+    assert f.raster[box, v, u] == 255
+    assert f.raster[box].sum() < f.raster[0].sum() or f.raster[0].sum() == 0
+
+
+def test_light_state_in_raster_and_map_tokens():
+    from hybridplan.data.synthetic import red_light, straight_road
+    from hybridplan.model.features import LIGHT_VALUE, NO_LIGHT
+    from hybridplan.scene import LightState
+
+    fx = FeatureExtractor(FeatureConfig())
+    channel = RASTER_CHANNELS.index("stop_line_light")
+    for state in (LightState.RED, LightState.GREEN):
+        f = fx(red_light(state=state).observation())
+        assert f.raster[channel].max() == LIGHT_VALUE[state], "the stop line is drawn with its light's state"
+        stop = f.map_mask & (f.map_type == PolylineType.STOP_LINE)
+        assert stop.any() and np.all(f.map_light[stop] == int(state))
+        centre = f.map_mask & (f.map_type == PolylineType.CENTERLINE)
+        assert int(state) in f.map_light[centre], "the governed lane's tokens carry the state"
+        assert NO_LIGHT in f.map_light[centre], "ungoverned lanes carry none"
+    plain = fx(straight_road().observation())
+    assert np.all(plain.map_light == NO_LIGHT) and plain.raster[channel].max() == 0
 
 
 def test_resample_polylines_spacing():
@@ -68,3 +88,20 @@ def test_config_rejects_unknown_and_bad_keys():
     with pytest.raises(ConfigError, match="denoising_steps"):
         load_config(ModelConfig, {"diffusion": {"denoising_steps": 6}})
     assert PolylineType.STOP_LINE == 4
+
+
+def test_object_tokens_carry_the_observed_past(scenes):
+    from hybridplan.model.features import AGENT_HISTORY
+
+    fx = FeatureExtractor(FeatureConfig())
+    scene = max(scenes, key=lambda s: int(s.agents.history_valid.sum()))
+    f = fx(scene.observation())
+    rows = fx.object_order(scene)
+    a = scene.agents
+    base = 8 + len(AgentType)
+    past = f.objects[: len(rows), base:base + 2 * AGENT_HISTORY].reshape(len(rows), AGENT_HISTORY, 2)
+    ok = a.history_valid[rows, :AGENT_HISTORY]
+    want = (a.history_xy_m[rows, :AGENT_HISTORY] - a.xy_m[rows, None]) / 10.0
+    assert ok.any(), "the loader fills the observed past"
+    assert np.allclose(past[ok], want[ok], atol=1e-5) and np.all(past[~ok] == 0)
+    assert np.array_equal(f.objects[: len(rows), base + 2 * AGENT_HISTORY:], ok)
