@@ -12,9 +12,10 @@ Ranking score of candidate i (weights in `ranking`)::
 with the gates NC, DAC, DDC, TLC and the weighted sub-scores EP, TTC, LK, HC, EC of the rank-mode
 scorer (forecasts from the t0 boxes, route from the command), each blended geometrically with the
 model's learned prediction of the same eval-mode sub-score (`learned.blend` λ; 0 = the rule alone,
-and a rule score of 0 stays 0), the model's confidence, and the plausibility P_i (0 for a plan that drives backwards against the t0 heading or flips its heading;
-such plans always rank last). A "brake in lane along the current heading" candidate is always in
-the pool, so a plausible plan always exists.
+and a rule score of 0 stays 0), the model's confidence, and the plausibility P_i (0 for a plan that
+drives backwards against the t0 heading or flips its heading; such plans always rank last). A
+"brake in lane along the current heading" candidate is always in the pool, so a plausible plan
+always exists.
 """
 
 from __future__ import annotations

@@ -55,7 +55,8 @@ def _score(rows: list[SampleRow]) -> dict[str, np.ndarray]:
     for i, row in enumerate(rows):
         scene = cache.scene(row)
         pdm = rank.context(scene.observation()).proposals.poses_xyh[:PDM_PROPOSALS]
-        cands = np.concatenate([vocabulary_poses(vocab, max(0.0, scene.ego.speed_mps)), pdm, scene.require_truth().ego_future_xyh[None]])
+        cands = np.concatenate([vocabulary_poses(vocab, max(0.0, scene.ego.speed_mps)), pdm,
+                                scene.require_truth().ego_future_xyh[None]])
         table = ev.score(scene, cands)
         n = len(cands)
         xy[i, :n] = cands[..., :2]
