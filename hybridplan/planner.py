@@ -223,7 +223,7 @@ class HybridPlanner:
                 self.model_error = f"{type(exc).__name__}: {exc}"
         from hybridplan.scoring import EPDMScorer, ScoringConfig
 
-        robust = [] if config.scorer.robust is None else [f"robust.enabled={str(config.scorer.robust).lower()}"]
+        robust = None if config.scorer.robust is None else {"robust": {"enabled": config.scorer.robust}}
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
         self.smoother = None
         if config.smoother.enabled:

@@ -73,3 +73,12 @@ def test_learned_scores_off_leave_the_rule_ranking():
     assert result.learned_scores is None
     np.testing.assert_allclose(result.ranking_scores[result.plausible],
                                planner.ranking_score(result.sub_scores, result.model_scores)[result.plausible])
+
+
+def test_scorer_robust_switch_overrides_the_scoring_config_only_when_set():
+    def robust(*over):
+        return HybridPlanner.from_config(overrides=["model.enabled=false", *over]).scorer.config.robust.enabled
+
+    assert robust() is False                          # shipped: one future per agent
+    assert robust("scorer.robust=true") is True
+    assert robust("scorer.robust=null") is True       # configs/scoring.yaml's own setting
