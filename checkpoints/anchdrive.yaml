@@ -53,6 +53,7 @@ network:
 norm:
   margin: 1.2
 selection:
+  dynamic_log_offset: -1.0
   imitation_weight: 0.1
   rule: learned
 subscores:

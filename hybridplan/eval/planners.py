@@ -50,7 +50,7 @@ class NamedPlanner:
 
 OPTIONS = {"human": (), "constant_velocity": (), "ego_mlp": ("checkpoint",), "pdm_closed": ("config",),
            "static_anchors": ("steps", "checkpoint", "t", "selection", "imitation_weight"),
-           "anchdrive": ("steps", "checkpoint", "t", "selection", "imitation_weight"),
+           "anchdrive": ("steps", "checkpoint", "t", "selection", "imitation_weight", "dynamic_log_offset"),
            "hybrid": ("steps", "checkpoint", "config")}
 """The options each planner takes (`hybrid` also takes any dotted planner-config key)."""
 PLANNER_NAMES = tuple(OPTIONS)
@@ -83,7 +83,7 @@ def _policy_planner(spec: str, checkpoint: str, opts: dict) -> NamedPlanner:
     from hybridplan.model import AnchDrivePolicy
 
     steps = int(opts["steps"]) if "steps" in opts else None
-    selection = {k: opts[k] for k in ("selection", "imitation_weight") if k in opts}
+    selection = {k: opts[k] for k in ("selection", "imitation_weight", "dynamic_log_offset") if k in opts}
     if "selection" in selection:
         selection["rule"] = selection.pop("selection")
     try:

@@ -148,6 +148,11 @@ class SelectionConfig(StrictModel):
 
     rule: Literal["imitation", "learned"] = "learned"
     imitation_weight: float = Field(0.1, ge=0)
+    dynamic_log_offset: float = Field(0.0, le=0)
+    """Added to the dynamic modes' log selection score (the imitation rule scales their score by its
+    exp). The sub-score head is trained on vocabulary, PDM and human candidates, not on the model's
+    own dynamic modes, and is over-confident on them; a negative offset makes a dynamic mode win only
+    by that margin (chosen on val, `docs/RESULTS.md`)."""
 
 
 class TrainConfig(StrictModel):

@@ -387,9 +387,12 @@ class AnchDriveNet(nn.Module):
     def selection_score(self, scores: torch.Tensor, subscores: torch.Tensor | None) -> torch.Tensor:
         """The score the model's top mode is chosen by (`SelectionConfig`), from the imitation prior."""
         sel = self.config.selection
+        offset = torch.zeros(scores.shape[1], device=scores.device)
+        offset[self.config.anchors.num_static:] = sel.dynamic_log_offset
         if sel.rule == "imitation" or subscores is None:
-            return scores
-        return sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
+            return scores * offset.exp() if sel.dynamic_log_offset else scores
+        return (sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
+                + offset)
 
 
 def box_probe_points(xy_m: torch.Tensor, size_m: torch.Tensor) -> torch.Tensor:

@@ -56,6 +56,23 @@ def test_ablation_switches(scenes):
     assert p.forecast is None and p.subscores is None and np.array_equal(p.selection, p.scores)
 
 
+def test_dynamic_log_offset_shifts_only_dynamic_modes(scenes):
+    k = _tiny().anchors.num_static
+    for rule in ("learned", "imitation"):
+        shifted = AnchDrivePolicy.from_config(_tiny(**{"selection.rule": rule, "selection.dynamic_log_offset": -2.0}))
+        plain = AnchDrivePolicy.from_config(_tiny(**{"selection.rule": rule})).propose(scenes[0]).selection
+        sel = shifted.propose(scenes[0]).selection
+        np.testing.assert_allclose(sel[:k], plain[:k], rtol=1e-6)
+        if rule == "learned":
+            np.testing.assert_allclose(sel[k:], plain[k:] - 2.0, rtol=1e-6, atol=1e-6)
+        else:
+            np.testing.assert_allclose(sel[k:], plain[k:] * np.exp(-2.0), rtol=1e-6)
+    never = AnchDrivePolicy.from_config(_tiny(**{"selection.dynamic_log_offset": -1e6})).propose(scenes[0])
+    assert never.best_index < k
+    with pytest.raises(Exception, match="dynamic_log_offset"):
+        _tiny(**{"selection.dynamic_log_offset": 1.0})
+
+
 def test_deterministic_per_scene_and_seed_fresh_across_scenes(scenes):
     policy = AnchDrivePolicy.from_config(_tiny(), seed=3)
     a = policy.propose(scenes[1])
