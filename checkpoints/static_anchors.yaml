@@ -49,10 +49,13 @@ network:
 norm:
   margin: 1.2
 selection:
-  imitation_weight: 0.1
+  dynamic_log_offset: 0.0
+  imitation_weight: 0.03
   rule: learned
 subscores:
   enabled: true
+  own_mode_epochs: 2
+  own_mode_lr: 0.0003
   train_candidates: 16
   vocabulary: 64
 train:

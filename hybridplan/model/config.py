@@ -140,6 +140,10 @@ class SubScoreConfig(StrictModel):
     """Residual k-means trajectories scored per training sample (beside the PDM proposals and the human)."""
     train_candidates: int = Field(16, ge=1, le=1024)
     """Candidates per sample (drawn at random from the scored set at every step) the head trains on."""
+    own_mode_epochs: int = Field(0, ge=0)
+    """After training, epochs of head-only training on the model's own modes (scored in eval mode once,
+    `targets.build_own_mode_targets`) beside `train_candidates` of the set above; 0 = no such stage."""
+    own_mode_lr: float = Field(3e-4, gt=0)
 
 
 class SelectionConfig(StrictModel):
@@ -147,12 +151,12 @@ class SelectionConfig(StrictModel):
     (log mode score × `imitation_weight` + log of the EPDMS formula over the learned sub-scores)."""
 
     rule: Literal["imitation", "learned"] = "learned"
-    imitation_weight: float = Field(0.1, ge=0)
+    imitation_weight: float = Field(0.03, ge=0)
     dynamic_log_offset: float = Field(0.0, le=0)
     """Added to the dynamic modes' log selection score (the imitation rule scales their score by its
-    exp). The sub-score head is trained on vocabulary, PDM and human candidates, not on the model's
-    own dynamic modes, and is over-confident on them; a negative offset makes a dynamic mode win only
-    by that margin (chosen on val, `docs/RESULTS.md`)."""
+    exp): a negative offset makes a dynamic mode win only by that margin. It was −1 for a head
+    trained without the model's own modes (over-confident on the dynamic ones); with the own-mode
+    stage (`SubScoreConfig.own_mode_epochs`) 0 is as good on val (`docs/RESULTS.md`)."""
 
 
 class TrainConfig(StrictModel):

@@ -334,7 +334,7 @@ class AnchDriveNet(nn.Module):
                                               self.config.forecast.median_weight)
             total = total + lc.forecast_weight * parts["forecast"]
         if self.subscore_head is not None and "cand_xy" in batch:
-            xy, scores, mask = _draw_candidates(batch, self.config.subscores.train_candidates)
+            xy, scores, mask = draw_candidates(batch, self.config.subscores.train_candidates)
             logits = self.subscore_logits(ctx, xy)
             parts["subscore"] = subscore_loss(logits, scores, mask.float())
             total = total + lc.subscore_weight * parts["subscore"]
@@ -415,7 +415,7 @@ def box_probe_points(xy_m: torch.Tensor, size_m: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y], dim=-1)
 
 
-def _draw_candidates(batch: dict[str, torch.Tensor], n: int):
+def draw_candidates(batch: dict[str, torch.Tensor], n: int):
     """`n` random candidates per sample (valid ones first) of the cached sub-score targets."""
     xy, scores, mask = batch["cand_xy"], batch["cand_scores"], batch["cand_mask"]
     if n >= xy.shape[1]:

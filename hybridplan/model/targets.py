@@ -6,6 +6,11 @@ sample's t0 speed, the 15 PDM-Closed proposals the planner ranks (rank-mode cont
 observation) and the human future. Targets are the raw eval-mode NC, DAC, DDC, TLC, EP, TTC,
 LK and HC (no human filter). They are written to one tensor file per split, keyed like the
 feature files, and reused.
+
+The head is used on the model's own candidates, which that set does not hold: trained on it alone,
+it was over-confident on the model's dynamic modes. `build_own_mode_targets` scores a trained
+model's own modes (as it samples them at inference, seeded per scene) the same way, for a second,
+head-only training stage (`SubScoreConfig.own_mode_epochs`).
 """
 
 from __future__ import annotations
@@ -63,6 +68,49 @@ def _score(rows: list[SampleRow]) -> dict[str, np.ndarray]:
         scores[i, :n] = np.stack([table.metric(m.lower()) for m in SUBSCORE_NAMES], axis=-1)
         mask[i, :n] = table.valid
     return {"cand_xy": xy, "cand_scores": scores, "cand_mask": mask}
+
+
+def _init_own(cache_root: str, scoring_config: str | None, checkpoint: str, pool_process: bool = True) -> None:
+    from hybridplan.model.policy import AnchDrivePolicy
+
+    _init(cache_root, scoring_config, np.zeros((0, 4, 2), np.float32), pool_process)
+    _worker["policy"] = AnchDrivePolicy.from_checkpoint(checkpoint)
+
+
+def _score_own(rows: list[SampleRow]) -> dict[str, np.ndarray]:
+    cache, ev, policy = _worker["cache"], _worker["eval"], _worker["policy"]
+    scenes = [cache.scene(row) for row in rows]
+    props = policy.propose_batch([s.observation() for s in scenes])
+    m = len(policy.net.anchor_sources)
+    xy = np.zeros((len(rows), m, 8, 2), np.float32)
+    scores = np.zeros((len(rows), m, len(SUBSCORE_NAMES)), np.float32)
+    mask = np.zeros((len(rows), m), bool)
+    for i, (scene, p) in enumerate(zip(scenes, props)):
+        table = ev.score(scene, p.trajectories_xyh)
+        xy[i] = p.trajectories_xyh[..., :2]
+        scores[i] = np.stack([table.metric(name.lower()) for name in SUBSCORE_NAMES], axis=-1)
+        mask[i] = table.valid
+    return {"own_xy": xy, "own_scores": scores, "own_mask": mask}
+
+
+def own_target_cache_path(out_dir: Path, split: str, rows: list[SampleRow], checkpoint: Path,
+                          scoring_config: str | None) -> Path:
+    """Keyed by the checkpoint's bytes, the scoring config and the rows."""
+    from hybridplan.scoring import ScoringConfig
+
+    cfg = to_dict(load_config(ScoringConfig, scoring_config))
+    key = json.dumps([TARGET_CACHE_VERSION, cfg, hashlib.sha1(Path(checkpoint).read_bytes()).hexdigest(),
+                      [(r.stem, r.ego_id, r.t0_step) for r in rows]])
+    return out_dir / f"own-subscores-{split}-{len(rows)}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.pt"
+
+
+def build_own_mode_targets(cache: SceneCache, rows: list[SampleRow], checkpoint: Path, path: Path, workers: int,
+                           scoring_config: str | None = None, progress: bool = True,
+                           desc: str = "own-mode sub-score targets") -> dict[str, torch.Tensor]:
+    """Eval-mode sub-scores of the checkpoint's own modes on every row (`own_xy` (N, M, 8, 2),
+    `own_scores` (N, M, 8), `own_mask` (N, M)), in parallel, cached at `path`."""
+    return cached_tensors(path, rows, 64, _score_own, _init_own, (str(cache.root), scoring_config, str(checkpoint)),
+                          workers, progress, desc)
 
 
 def target_cache_path(out_dir: Path, split: str, rows: list[SampleRow], vocabulary: np.ndarray,

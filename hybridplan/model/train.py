@@ -33,8 +33,9 @@ from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_s
 from hybridplan.model.config import FeatureConfig, ModelConfig
 from hybridplan.model.features import FEATURE_KEYS, TARGET_KEYS, FeatureExtractor, mirror_batch
 from hybridplan.model.metrics import constant_velocity_plan, forecast_metrics, jerk_proxy, plan_metrics
-from hybridplan.model.network import EGO_SPEED_INDEX, AnchDriveNet
-from hybridplan.model.targets import build_subscore_targets, target_cache_path
+from hybridplan.model.network import EGO_SPEED_INDEX, AnchDriveNet, draw_candidates
+from hybridplan.model.targets import (build_own_mode_targets, build_subscore_targets, own_target_cache_path,
+                                     target_cache_path)
 from hybridplan.model.tensor_cache import cached_tensors
 
 FEATURE_CACHE_VERSION = 2
@@ -369,7 +370,116 @@ def _run(args: argparse.Namespace) -> int:
         if stop:
             break
     d.close()
+    if d.main and cfg.subscores.enabled and cfg.subscores.own_mode_epochs > 0:
+        _own_mode_stage(args, cfg, net, data, cache, features_dir, {"train": train_rows, "val": val_rows}, progress)
     return 0
+
+
+def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, features_dir: Path, rows_by_split,
+                    progress: bool) -> None:
+    """Head-only training on the model's own modes (`SubScoreConfig.own_mode_epochs`): the best weights
+    so far sample their modes on every train and val scene, the project's scorer scores them once in
+    eval mode, and the sub-score head alone trains on them (every own mode plus `train_candidates` of
+    the vocabulary / PDM / human set per sample); the epoch with the lowest val cross-entropy (own
+    modes and the other set, averaged) replaces `best.pt`. Log: `own_mode_log.csv`."""
+    from hybridplan.model.heads import subscore_loss
+
+    out, sc, tc = Path(args.out), cfg.subscores, cfg.train
+    best_path = out / "best.pt"
+    if best_path.is_file():
+        load_state(best_path, net, torch.load(best_path, map_location="cpu", weights_only=True)["state_dict"])
+    net = net.cpu()
+    source = out / "own_mode_source.pt"
+    save_checkpoint(source, "anchdrive", to_dict(cfg), net.state_dict())
+    for split, rows in rows_by_split.items():
+        path = own_target_cache_path(features_dir, split, rows, source, args.scoring_config)
+        own = build_own_mode_targets(cache, rows, source, path, tc.feature_workers, args.scoring_config, progress,
+                                     f"{split} own-mode targets")
+        data[split]["own_xy"], data[split]["own_scores"], data[split]["own_mask"] = (
+            own["own_xy"], own["own_scores"], own["own_mask"])
+    m = data["train"]["own_xy"].shape[1]
+
+    def candidates(batch, train: bool):
+        """(xy, scores, mask) of the own modes followed by the other set (`train_candidates` drawn when training)."""
+        other = {"cand_xy": batch["cand_xy"], "cand_scores": batch["cand_scores"], "cand_mask": batch["cand_mask"]}
+        xy, scores, mask = draw_candidates(other, sc.train_candidates) if train else tuple(other.values())
+        return (torch.cat([batch["own_xy"], xy], 1), torch.cat([batch["own_scores"], scores], 1),
+                torch.cat([batch["own_mask"], mask], 1))
+
+    @torch.no_grad()
+    def val_bce() -> dict[str, float]:
+        net.eval()
+        sums, n = {"own": 0.0, "other": 0.0}, len(data["val"]["command"])
+        for i in range(0, n, 256):
+            batch = {k: v[i:i + 256] for k, v in data["val"].items()}
+            xy, scores, mask = candidates(batch, train=False)
+            logits = net.subscore_logits(net.encode(batch), xy)
+            b = len(batch["command"])
+            sums["own"] += float(subscore_loss(logits[:, :m], scores[:, :m], mask[:, :m].float())) * b
+            sums["other"] += float(subscore_loss(logits[:, m:], scores[:, m:], mask[:, m:].float())) * b
+        return {k: v / n for k, v in sums.items()}
+
+    head = net.subscore_head
+    for p in net.parameters():
+        p.requires_grad_(False)
+    for p in head.parameters():
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(head.parameters(), lr=sc.own_mode_lr, weight_decay=tc.weight_decay)
+    log_path = out / "own_mode_log.csv"
+    columns = ["epoch", "train_subscore", "val_own_bce", "val_other_bce", "epoch_s"]
+    first = val_bce()
+    with open(log_path, "w", newline="") as fh:
+        csv.writer(fh).writerows([columns, [0, "", f"{first['own']:.6g}", f"{first['other']:.6g}", ""]])
+    best, best_state = (first["own"] + first["other"]) / 2, None
+    dataset = BatchDataset(data["train"])
+    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + 1)
+    torch.manual_seed(tc.seed * 7919 + 1)
+    for epoch in range(sc.own_mode_epochs):
+        t = time.perf_counter()
+        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed + 1, epoch, 0, 1)
+        net.eval()
+        head.train()
+        total = 0.0
+        for idx in tqdm(batches, desc=f"own-mode epoch {epoch + 1}/{sc.own_mode_epochs}", disable=not progress,
+                        mininterval=10):
+            batch = dataset[idx]
+            flip = torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob
+            batch = mirror_batch(batch, flip)
+            if bool(flip.any()):  # the own modes mirror like the other candidates
+                yflip = torch.tensor([1.0, -1.0])
+                batch["own_xy"] = torch.where(flip.view(-1, 1, 1, 1), batch["own_xy"] * yflip, batch["own_xy"])
+            with torch.no_grad():
+                ctx = net.encode(batch)
+            xy, scores, mask = candidates(batch, train=True)
+            loss = subscore_loss(net.subscore_logits(ctx, xy), scores, mask.float())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(head.parameters(), tc.grad_clip)
+            opt.step()
+            total += float(loss.detach())
+        v = val_bce()
+        with open(log_path, "a", newline="") as fh:
+            csv.writer(fh).writerow([epoch + 1, f"{total / len(batches):.6g}", f"{v['own']:.6g}", f"{v['other']:.6g}",
+                                     f"{time.perf_counter() - t:.1f}"])
+        print(f"own-mode epoch {epoch + 1}: train {total / len(batches):.4f} val own {v['own']:.4f} "
+              f"other {v['other']:.4f}", flush=True)
+        if (v["own"] + v["other"]) / 2 < best:
+            best, best_state = (v["own"] + v["other"]) / 2, {k: t_.clone() for k, t_ in net.state_dict().items()}
+    source.unlink()
+    if best_state is None:
+        print("own-mode stage: no epoch lowered the val cross-entropy; best.pt kept", flush=True)
+        return
+    net.load_state_dict(best_state)
+    metrics = evaluate(net, data["val"], torch.device("cpu"), cfg.diffusion.denoising_steps, tc.seed)
+    old = torch.load(best_path, map_location="cpu", weights_only=True) if best_path.is_file() else {}
+    extra = {k: v for k, v in old.items() if k not in ("format", "format_version", "kind", "config_json", "state_dict",
+                                                        "optimizer")}
+    extra.update(val_metrics=metrics, own_mode_val_bce=best)
+    save_checkpoint(best_path, "anchdrive", to_dict(cfg), net.state_dict(), **extra)
+    (out / "val_metrics.json").write_text(json.dumps({"model": metrics, "own_mode_val_bce": best,
+                                                      "constant_velocity": extra.get("cv_val_metrics"),
+                                                      "val_samples": len(data["val"]["command"]),
+                                                      "train_samples": len(data["train"]["command"])}, indent=1))
 
 
 def _train_epoch(model, net, opt, dataset, cfg: ModelConfig, epoch: int, step: int, total_steps: int, d: _Dist,

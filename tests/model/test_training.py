@@ -42,6 +42,41 @@ def test_train_resume_and_load(tiny_cache, tmp_path, scenes):
     assert props.trajectories_xyh.shape == (8, 8, 3)
 
 
+def test_own_mode_stage_trains_the_head_alone_on_scored_own_modes(tiny_cache, tmp_path):
+    """The own-mode stage scores the model's own modes with the project's scorer (the cached targets equal
+    the scorer's eval-mode output) and changes the sub-score head alone."""
+    from hybridplan.config import load_config
+    from hybridplan.model.heads import SUBSCORE_NAMES
+    from hybridplan.scoring import EPDMScorer, ScoringConfig
+
+    out = tmp_path / "run"
+    args = ["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(out), "--no-progress",
+            "--epochs", "1", "subscores.own_mode_epochs=3", "subscores.own_mode_lr=3e-3"]
+    assert train_mod.main(args) == 0
+    with open(out / "own_mode_log.csv") as fh:
+        log = list(csv.DictReader(fh))
+    assert [r["epoch"] for r in log] == ["0", "1", "2", "3"]
+    before = torch.load(out / "checkpoint.pt", weights_only=True)["state_dict"]   # the one epoch, = best before
+    after = torch.load(out / "best.pt", weights_only=True)["state_dict"]
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith("subscore_head.") for k in changed)
+    combined = [(float(r["val_own_bce"]) + float(r["val_other_bce"])) / 2 for r in log]
+    assert min(combined[1:]) < combined[0]
+    assert not (out / "own_mode_source.pt").exists()
+
+    own = torch.load(next((out / "features").glob("own-subscores-train-*.pt")), weights_only=True)
+    cache = SceneCache(tiny_cache)
+    row = cache.split("train")[0]
+    scene = cache.scene(row)
+    policy = AnchDrivePolicy.from_checkpoint(out / "checkpoint.pt")
+    props = policy.propose(scene.observation())
+    table = EPDMScorer(load_config(ScoringConfig, ROOT / "configs" / "scoring.yaml"), "eval").score(
+        scene, props.trajectories_xyh)
+    np.testing.assert_allclose(own["own_xy"][0].numpy(), props.trajectories_xyh[..., :2], atol=1e-4)
+    expected = np.stack([table.metric(n.lower()) for n in SUBSCORE_NAMES], -1)
+    np.testing.assert_allclose(own["own_scores"][0].numpy(), expected, atol=1e-6)
+
+
 def test_early_stopping_keeps_the_best(tiny_cache, tmp_path):
     """With patience 1 and a learning rate that wrecks the model after the first epoch, training stops
     early and best.pt holds the first epoch."""
