@@ -44,6 +44,19 @@ def _ms(fn, repeats: int, warmup: int = 5) -> float:
     return 1e3 * float(np.median(times))
 
 
+def _ms_interleaved(fn_a, fn_b, repeats: int, warmup: int = 3) -> tuple[float, float]:
+    """Median ms of two callables (each given the repeat index), timed alternately so load hits both alike."""
+    for i in range(warmup):
+        fn_a(i), fn_b(i)
+    a, b = [], []
+    for i in range(repeats):
+        for fn, out in ((fn_a, a), (fn_b, b)):
+            t = time.perf_counter()
+            fn(i)
+            out.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(a)), 1e3 * float(np.median(b))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default=str(ROOT / "checkpoints" / "anchdrive.pt"))
@@ -80,7 +93,8 @@ def main(argv=None) -> int:
             total_ms = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
             rows.append((steps, net_ms, total_ms))
         policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
-        b1 = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
+        b1, b1_no_fc = _ms_interleaved(lambda i: policy.propose(scenes[i % 64]),
+                                       lambda i: policy.run([scenes[i % 64]], forecasts=False), args.repeats)
         torch.set_num_threads(args.threads)
         batch64 = collate([policy.features(s) for s in scenes])
         noise64 = policy.noise(scenes)
@@ -97,14 +111,16 @@ def main(argv=None) -> int:
     print(f"batch 64, 2 steps, {args.threads} threads: network {net64 / 64:.2f} ms per scene, "
           f"propose incl. features {total64 / 64:.2f} ms per scene")
     print(f"peak RSS {peak_mb:.0f} MB (at start of timing {rss0 / 1024:.0f} MB)")
-    print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1")
+    print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1; "
+          f"{b1_no_fc:.2f} ms without the forecasts' conversion to agent tracks (the planner's default, "
+          "learned.forecasts: false), interleaved")
     noise_m = {str(t): round(policy.net.inference_noise_m(t), 3) for t in (0, 2, 4, 8, 16, 50)}
     print(f"inference noise, RMS m per pose about the anchor, by t: {noise_m}")
     if val:
         print(f"val ({val['val_samples']} samples): top-mode FDE {val['val_top_fde_m']:.2f} m, min FDE "
               f"{val['val_min_fde_m']:.2f} m, top mode = oracle {100 * val['top_is_oracle_fraction']:.1f} %, "
               f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³ (human futures {val['jerk_proxy_human']:.2f})")
-    print(json.dumps({"params": params, "ms_batch1": round(b1, 3),
+    print(json.dumps({"params": params, "ms_batch1": round(b1, 3), "ms_batch1_without_forecasts": round(b1_no_fc, 3),
                       "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),

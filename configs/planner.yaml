@@ -17,6 +17,7 @@ scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route fr
   enabled: true
   config: configs/scoring.yaml
   robust: false             # the rank-mode robust rule (several futures per agent); null = the scoring config's (val: docs/RESULTS.md)
+  robust_model_candidates: false   # the robust rule for the model's candidates only (val: no gain, docs/RESULTS.md)
 ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confidence * model score
   EP: 5.0
   TTC: 5.0

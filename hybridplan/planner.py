@@ -78,6 +78,12 @@ class ScorerStage(StrictModel):
     """The rank-mode robust rule (several futures per agent, `docs/scoring.md`) for this planner's
     ranking; null keeps the scoring config's `robust.enabled`. Off by the val choice (docs/RESULTS.md):
     with the learned NC and TTC in the ranking, each agent's most likely future scored best."""
+    robust_model_candidates: bool = False
+    """NC and TTC of the model's candidates judged by the robust rule (a second rank-mode scorer with
+    `robust.enabled`), the other candidates' by `robust` above. PDM proposals keep their distance to the
+    forecast leader by construction (IDM); the model's modes do not, and most of the planner's
+    collisions that its rule half avoids are model modes driving into a lead that slows. Off: on val it
+    changed EPDMS by +0.01 ± 0.08 for one more rank-mode context per plan (docs/RESULTS.md)."""
 
 
 class RankingWeights(StrictModel):
@@ -225,6 +231,9 @@ class HybridPlanner:
 
         robust = None if config.scorer.robust is None else {"robust": {"enabled": config.scorer.robust}}
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
+        self.robust_scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config),
+                                                    {"robust": {"enabled": True}}), mode="rank") \
+            if config.scorer.robust_model_candidates else None
         self.smoother = None
         if config.smoother.enabled:
             from solvers import ComfortBounds, KinematicSmoother, SolverConfig
@@ -262,7 +271,7 @@ class HybridPlanner:
         model_pass, model_failure = None, None
         if self.policy is not None:
             try:
-                model_pass = self.policy.run(observations)
+                model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts)
             except Exception as exc:
                 model_failure = f"model_failed: {type(exc).__name__}: {exc}"
         model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))
@@ -299,8 +308,9 @@ class HybridPlanner:
 
         # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
         t = time.perf_counter()
+        model_rows = np.array([lab not in ("brake", "pdm_closed", "constant_velocity") for lab in pool.labels])
         sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, learned_scores, fallbacks, previous,
-                                  forecast)
+                                  forecast, model_rows)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(plausible))
         unsafe = bool(sub) and not np.any((gate > 0) & plausible)
@@ -374,20 +384,29 @@ class HybridPlanner:
         return constant_velocity_plan(scene)[None], "constant_velocity"
 
     def _rank(self, scene: Scene, cands: np.ndarray, conf: np.ndarray, learned: Mapping[str, np.ndarray] | None,
-              fallbacks: list[str], previous: np.ndarray | None, forecast=None):
+              fallbacks: list[str], previous: np.ndarray | None, forecast=None, model_rows: np.ndarray | None = None):
         if not self.config.scorer.enabled:
             return {}, conf.copy()
+        sub = None
         if previous is not None:
             try:
                 sub = sub_scores(self.scorer.score(scene, cands, previous=previous, forecast=forecast))
-                return sub, self.ranking_score(sub, conf, learned)
             except Exception as exc:  # rank without EC's previous plan before giving up the gates
                 fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
-        try:
-            sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast))
-        except Exception as exc:
-            fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
-            return {}, conf.copy()
+        if sub is None:
+            try:
+                sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast))
+            except Exception as exc:
+                fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
+                return {}, conf.copy()
+        if self.robust_scorer is not None and model_rows is not None and model_rows.any():
+            try:
+                robust = self.robust_scorer.score(scene, cands[model_rows], forecast=forecast)
+                for name in ("NC", "TTC"):
+                    sub[name] = sub[name].copy()
+                    sub[name][model_rows] = robust.metric(name.lower())
+            except Exception as exc:
+                fallbacks.append(f"robust_scoring_failed: {type(exc).__name__}: {exc}; one future per agent used")
         return sub, self.ranking_score(sub, conf, learned)
 
     def blended(self, sub: Mapping[str, np.ndarray], learned: Mapping[str, np.ndarray] | None) -> dict:

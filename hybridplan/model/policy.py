@@ -163,13 +163,15 @@ class AnchDrivePolicy:
         return torch.stack(out).to(self.device)
 
     @torch.inference_mode()
-    def run(self, scenes: list[Scene]) -> "ModelPass":
-        """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates."""
+    def run(self, scenes: list[Scene], forecasts: bool = True) -> "ModelPass":
+        """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates.
+        `forecasts=False` leaves `Proposals.forecast` None (the head still runs: the sub-scores read it),
+        saving the conversion to 0.1 s agent tracks (about 1 ms per scene) for callers that do not use them."""
         out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()
         sub = None if out.subscores is None else out.subscores.cpu().numpy()
-        forecasts = self._forecasts(out.context, scenes)
+        forecasts = self._forecasts(out.context, scenes) if forecasts else [None] * len(scenes)
         src = self.net.anchor_sources
         proposals = [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64),
                                anchors[i].astype(np.float64), src, selection[i].astype(np.float64),

@@ -56,6 +56,16 @@ def test_ablation_switches(scenes):
     assert p.forecast is None and p.subscores is None and np.array_equal(p.selection, p.scores)
 
 
+def test_run_without_forecasts_leaves_the_rest_unchanged(scenes):
+    policy = AnchDrivePolicy.from_config(_tiny())
+    with_fc, without = policy.run(scenes[:2]).proposals, policy.run(scenes[:2], forecasts=False).proposals
+    for a, b in zip(with_fc, without):
+        assert a.forecast is not None and b.forecast is None
+        np.testing.assert_array_equal(a.trajectories_xyh, b.trajectories_xyh)
+        np.testing.assert_array_equal(a.selection, b.selection)
+        assert all(np.array_equal(a.subscores[k], b.subscores[k]) for k in a.subscores)
+
+
 def test_dynamic_log_offset_shifts_only_dynamic_modes(scenes):
     k = _tiny().anchors.num_static
     for rule in ("learned", "imitation"):

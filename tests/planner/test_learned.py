@@ -82,3 +82,26 @@ def test_scorer_robust_switch_overrides_the_scoring_config_only_when_set():
     assert robust() is False                          # shipped: one future per agent
     assert robust("scorer.robust=true") is True
     assert robust("scorer.robust=null") is True       # configs/scoring.yaml's own setting
+
+
+def test_robust_rule_for_the_model_candidates_only():
+    """A queue (lead 13 m ahead at 10 m/s braking, a car standing beyond it): with
+    `scorer.robust_model_candidates` the model's modes get the robust scorer's NC and TTC (a braking lead
+    among the futures), every other candidate keeps the one-future scores."""
+    from hybridplan.data.synthetic import AgentSpec, straight_road
+
+    scene = straight_road(speed_mps=10.0, agents=[AgentSpec((18.0, 0.0), speed_mps=10.0, accel_mps2=-3.5),
+                                                  AgentSpec((60.0, 0.0))]).observation()
+    plain = HybridPlanner.from_config(overrides=["smoother.enabled=false"])
+    mixed = HybridPlanner.from_config(overrides=["smoother.enabled=false", "scorer.robust_model_candidates=true"])
+    a, b = plain.plan(scene), mixed.plan(scene)
+    np.testing.assert_allclose(a.candidates_xyh, b.candidates_xyh)
+    model = np.array([lab not in ("pdm_closed", "brake") for lab in b.anchor_source])
+    assert model.sum() == 20
+    robust = mixed.robust_scorer.score(scene, b.candidates_xyh[model])
+    np.testing.assert_array_equal(b.sub_scores["NC"][model], robust.nc)
+    np.testing.assert_array_equal(b.sub_scores["TTC"][model], robust.ttc)
+    for name in ("NC", "TTC"):
+        np.testing.assert_array_equal(b.sub_scores[name][~model], a.sub_scores[name][~model])
+    assert np.any(robust.nc < a.sub_scores["NC"][model]), "the braking lead condemns a mode one future calls safe"
+    assert plain.robust_scorer is None

@@ -63,14 +63,14 @@ def test_plan_batch_matches_plan(planner, real_scenes):
 def test_model_failure_falls_back_to_pdm(monkeypatch):
     planner = HybridPlanner.from_config()
 
-    def boom(_):
+    def boom(scenes, **kwargs):
         raise RuntimeError("forced")
 
     monkeypatch.setattr(planner.policy, "run", boom)
     result = planner.plan(synthetic.straight_road())
     _check(result)
     assert result.proposal_source == "pdm_closed"
-    assert any(f.startswith("model_failed") for f in result.fallbacks)
+    assert any(f.startswith("model_failed: RuntimeError: forced") for f in result.fallbacks)
 
 
 def test_missing_checkpoint_falls_back(tmp_path):
@@ -85,8 +85,8 @@ def test_non_finite_model_output_falls_back(monkeypatch):
     planner = HybridPlanner.from_config()
     real = planner.policy.run
 
-    def nan_props(scenes):
-        out = real(scenes)
+    def nan_props(scenes, **kwargs):
+        out = real(scenes, **kwargs)
         out.proposals = [replace(p, trajectories_xyh=np.full_like(p.trajectories_xyh, np.nan)) for p in out.proposals]
         return out
 
