@@ -27,7 +27,7 @@ test: $(STAMP)
 train: $(STAMP)
 	$(PY) scripts/train_checkpoints.py
 
-# Table 2's dynamic-head ablations (about 15 minutes each on 2 CPU cores; reuses train's cache and features)
+# Table 2's dynamic-head ablations (about 25 minutes each on 2 CPU cores with the own-mode stage; reuses train's cache and features)
 train-ablations: $(STAMP)
 	$(PY) scripts/train_checkpoints.py --only ablations
 
