@@ -83,7 +83,8 @@ class ScorerStage(StrictModel):
     `robust.enabled`), the other candidates' by `robust` above. PDM proposals keep their distance to the
     forecast leader by construction (IDM); the model's modes do not, and most of the planner's
     collisions that its rule half avoids are model modes driving into a lead that slows. Off: on val it
-    changed EPDMS by +0.01 ± 0.08 for one more rank-mode context per plan (docs/RESULTS.md)."""
+    changed EPDMS by +0.01 ± 0.08 for one more rank-mode context per plan (docs/RESULTS.md). The result's
+    `sub_scores["EPDMS"]` stays the one-future score; the ranking reads the sub-scores."""
 
 
 class RankingWeights(StrictModel):
@@ -204,6 +205,7 @@ class _Candidates:
     labels: tuple[str, ...]
     confidence: np.ndarray
     source: str
+    from_model: np.ndarray     # (M,) bool: the model's own candidates
 
 
 class HybridPlanner:
@@ -308,9 +310,8 @@ class HybridPlanner:
 
         # 3. scores and ranking; the least bad plausible candidate when every plausible one fails a gate
         t = time.perf_counter()
-        model_rows = np.array([lab not in ("brake", "pdm_closed", "constant_velocity") for lab in pool.labels])
         sub, ranking = self._rank(scene, pool.plans_xyh, pool.confidence, learned_scores, fallbacks, previous,
-                                  forecast, model_rows)
+                                  forecast, pool.from_model)
         timings["scoring"] = (time.perf_counter() - t) * 1e3
         gate = np.prod([sub[g] for g in self.config.ranking.gates], axis=0) if sub else np.ones(len(plausible))
         unsafe = bool(sub) and not np.any((gate > 0) & plausible)
@@ -359,7 +360,7 @@ class HybridPlanner:
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
-            source = "model"
+            source, n_model = "model", len(props.trajectories_xyh)
             if self.config.proposals.include_pdm:
                 pdm, pdm_source = self._fallback_proposals(scene, fallbacks, forecast)
                 cands, anchors = np.concatenate([cands, pdm]), np.concatenate([anchors, pdm])
@@ -368,11 +369,12 @@ class HybridPlanner:
             if props is not None:
                 fallbacks.append("model_output_not_finite")
             cands, source = self._fallback_proposals(scene, fallbacks, forecast)
-            anchors, labels, conf = cands, (source,) * len(cands), np.zeros(len(cands))
+            anchors, labels, conf, n_model = cands, (source,) * len(cands), np.zeros(len(cands)), 0
         brake = brake_in_lane_plan(scene, self.config.proposals.brake_decel_mps2)[None]
         return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
                            anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), brake]),
-                           labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source)
+                           labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source,
+                           from_model=np.arange(len(labels) + 1) < n_model)
 
     def _fallback_proposals(self, scene: Scene, fallbacks: list[str], forecast=None) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set), else constant velocity."""
