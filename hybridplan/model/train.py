@@ -464,7 +464,7 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
         print(f"own-mode epoch {epoch + 1}: train {total / len(batches):.4f} val own {v['own']:.4f} "
               f"other {v['other']:.4f}", flush=True)
         if (v["own"] + v["other"]) / 2 < best:
-            best, best_state = (v["own"] + v["other"]) / 2, {k: t_.clone() for k, t_ in net.state_dict().items()}
+            best, best_state = (v["own"] + v["other"]) / 2, {k: w.clone() for k, w in net.state_dict().items()}
     source.unlink()
     if best_state is None:
         print("own-mode stage: no epoch lowered the val cross-entropy; best.pt kept", flush=True)
