@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -72,8 +71,6 @@ def parse_args(argv):
 
 def ship(run_dir: Path, path: Path) -> None:
     export_run(run_dir, path)
-    if (run_dir / "own_mode_log.csv").is_file():
-        shutil.copyfile(run_dir / "own_mode_log.csv", path.with_name(f"{path.stem}_own_mode_log.csv"))
     ck = torch.load(path, map_location="cpu", weights_only=True)
     path.with_suffix(".yaml").write_text(yaml.safe_dump(json.loads(ck["config_json"]), sort_keys=False))
 

@@ -315,6 +315,7 @@ def mirror_batch(batch: dict[str, torch.Tensor], flip: torch.Tensor) -> dict[str
     if "agent_boxes" in batch:
         s = torch.tensor([1.0, -1.0, -1.0, 1.0], device=flip.device)
         out["agent_boxes"] = torch.where(rows(batch["agent_boxes"]), batch["agent_boxes"] * s, batch["agent_boxes"])
-    if "cand_xy" in batch:
-        out["cand_xy"] = torch.where(rows(batch["cand_xy"]), batch["cand_xy"] * yflip, batch["cand_xy"])
+    for key in ("cand_xy", "own_xy"):  # scored candidates: the sub-score targets, the model's own modes
+        if key in batch:
+            out[key] = torch.where(rows(batch[key]), batch[key] * yflip, batch[key])
     return out

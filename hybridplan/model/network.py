@@ -390,7 +390,7 @@ class AnchDriveNet(nn.Module):
         offset = torch.zeros(scores.shape[1], device=scores.device)
         offset[self.config.anchors.num_static:] = sel.dynamic_log_offset
         if sel.rule == "imitation" or subscores is None:
-            return scores * offset.exp() if sel.dynamic_log_offset else scores
+            return scores * offset.exp()
         return (sel.imitation_weight * scores.clamp(min=1e-6).log() + predicted_epdms(subscores).clamp(min=1e-6).log()
                 + offset)
 

@@ -386,8 +386,9 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
 
     out, sc, tc = Path(args.out), cfg.subscores, cfg.train
     best_path = out / "best.pt"
-    if best_path.is_file():
-        load_state(best_path, net, torch.load(best_path, map_location="cpu", weights_only=True)["state_dict"])
+    old = torch.load(best_path, map_location="cpu", weights_only=True) if best_path.is_file() else {}
+    if old:
+        load_state(best_path, net, old["state_dict"])
     net = net.cpu()
     source = out / "own_mode_source.pt"
     save_checkpoint(source, "anchdrive", to_dict(cfg), net.state_dict())
@@ -445,9 +446,6 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
             batch = dataset[idx]
             flip = torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob
             batch = mirror_batch(batch, flip)
-            if bool(flip.any()):  # the own modes mirror like the other candidates
-                yflip = torch.tensor([1.0, -1.0])
-                batch["own_xy"] = torch.where(flip.view(-1, 1, 1, 1), batch["own_xy"] * yflip, batch["own_xy"])
             with torch.no_grad():
                 ctx = net.encode(batch)
             xy, scores, mask = candidates(batch, train=True)
@@ -471,7 +469,6 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
         return
     net.load_state_dict(best_state)
     metrics = evaluate(net, data["val"], torch.device("cpu"), cfg.diffusion.denoising_steps, tc.seed)
-    old = torch.load(best_path, map_location="cpu", weights_only=True) if best_path.is_file() else {}
     extra = {k: v for k, v in old.items() if k not in ("format", "format_version", "kind", "config_json", "state_dict",
                                                         "optimizer")}
     extra.update(val_metrics=metrics, own_mode_val_bce=best)

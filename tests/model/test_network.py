@@ -310,3 +310,14 @@ def test_inference_noise_in_metres_matches_sampled_noise(scenes):
         rms = moved.square().sum(-1).mean().sqrt().item()
         assert rms == pytest.approx(net.inference_noise_m(t), rel=0.02, abs=1e-9)
     assert net.inference_noise_m(0) < net.inference_noise_m(8) < net.inference_noise_m(50)
+
+
+
+def test_mirroring_flips_scored_candidates_of_flipped_rows_only(scenes):
+    batch = _batch(_tiny(), scenes, 2)
+    xy = torch.arange(2 * 3 * 8 * 2, dtype=torch.float32).view(2, 3, 8, 2)
+    batch.update(cand_xy=xy, own_xy=xy + 1.0)
+    out = mirror_batch(batch, torch.tensor([True, False]))
+    for key in ("cand_xy", "own_xy"):
+        assert torch.equal(out[key][0], batch[key][0] * torch.tensor([1.0, -1.0]))
+        assert torch.equal(out[key][1], batch[key][1])
