@@ -1,5 +1,5 @@
-"""AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps),
-feature extraction ms, peak memory, the inference noise in metres per pose, and with a dataset cache the val figures of the top mode (FDE, jerk
+"""AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps, the
+planner's model stage before and after this round's changes), feature extraction ms, peak memory, the inference noise in metres per pose, and with a dataset cache the val figures of the top mode (FDE, jerk
 proxy, how often it is the oracle mode) and min-over-modes FDE. Last line: one JSON object.
 
     python benchmarks/bench_model.py [--checkpoint checkpoints/anchdrive.pt] [--repeats 50]
@@ -44,17 +44,29 @@ def _ms(fn, repeats: int, warmup: int = 5) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _ms_interleaved(fn_a, fn_b, repeats: int, warmup: int = 3) -> tuple[float, float]:
-    """Median ms of two callables (each given the repeat index), timed alternately so load hits both alike."""
+def _ms_interleaved(fns, repeats: int, warmup: int = 3) -> list[float]:
+    """Median ms of each callable (given the repeat index), timed in turn so load hits all alike."""
     for i in range(warmup):
-        fn_a(i), fn_b(i)
-    a, b = [], []
+        for fn in fns:
+            fn(i)
+    times = [[] for _ in fns]
     for i in range(repeats):
-        for fn, out in ((fn_a, a), (fn_b, b)):
+        for fn, out in zip(fns, times):
             t = time.perf_counter()
             fn(i)
             out.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(a)), 1e3 * float(np.median(b))
+    return [1e3 * float(np.median(t)) for t in times]
+
+
+def _with_steps(policy: AnchDrivePolicy, steps: int, fn):
+    """`fn` run with the policy at `steps` DDIM steps (restored after)."""
+    def run(i):
+        default, policy.denoising_steps = policy.denoising_steps, steps
+        try:
+            return fn(i)
+        finally:
+            policy.denoising_steps = default
+    return run
 
 
 def main(argv=None) -> int:
@@ -93,8 +105,13 @@ def main(argv=None) -> int:
             total_ms = _ms(lambda: policy.propose(scenes[next(it) % 64]), args.repeats)
             rows.append((steps, net_ms, total_ms))
         policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
-        b1, b1_no_fc = _ms_interleaved(lambda i: policy.propose(scenes[i % 64]),
-                                       lambda i: policy.run([scenes[i % 64]], forecasts=False), args.repeats)
+        extra = policy.static_anchors_xyh      # 16 other candidates, as the planner's 15 PDM + brake
+        b1, b1_no_fc, plan_before, plan_now = _ms_interleaved([
+            lambda i: policy.propose(scenes[i % 64]),
+            lambda i: policy.run([scenes[i % 64]], forecasts=False),
+            _with_steps(policy, 2, lambda i: policy.run([scenes[i % 64]], forecasts=False).subscores(0, extra)),
+            _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra]))],
+            args.repeats)
         torch.set_num_threads(args.threads)
         batch64 = collate([policy.features(s) for s in scenes])
         noise64 = policy.noise(scenes)
@@ -114,6 +131,9 @@ def main(argv=None) -> int:
     print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1; "
           f"{b1_no_fc:.2f} ms without the forecasts' conversion to agent tracks (the planner's default, "
           "learned.forecasts: false), interleaved")
+    print(f"the planner's model stage (no forecast conversion, 16 other candidates' learned sub-scores): "
+          f"{plan_now:.2f} ms with 1 step and the others scored in the pass (shipped), {plan_before:.2f} ms with "
+          "2 steps and a second head call (before), interleaved")
     noise_m = {str(t): round(policy.net.inference_noise_m(t), 3) for t in (0, 2, 4, 8, 16, 50)}
     print(f"inference noise, RMS m per pose about the anchor, by t: {noise_m}")
     if val:
@@ -121,6 +141,7 @@ def main(argv=None) -> int:
               f"{val['val_min_fde_m']:.2f} m, top mode = oracle {100 * val['top_is_oracle_fraction']:.1f} %, "
               f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³ (human futures {val['jerk_proxy_human']:.2f})")
     print(json.dumps({"params": params, "ms_batch1": round(b1, 3), "ms_batch1_without_forecasts": round(b1_no_fc, 3),
+                      "ms_planner_model_stage": round(plan_now, 3), "ms_planner_model_stage_before": round(plan_before, 3),
                       "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),

@@ -2,7 +2,7 @@
 model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   enabled: true
   checkpoint: checkpoints/anchdrive.pt
-  denoising_steps: null     # null = the checkpoint's default (2)
+  denoising_steps: 1        # one DDIM step from the hybrid anchors: on val as good as 2 (+0.09 ± 0.12 EPDMS) for one decoder pass less; null = the checkpoint's (2)
   device: cpu
   seed: 0
   torch_threads: 1          # process-wide intra-op threads for inference (null = torch's choice)

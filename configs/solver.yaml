@@ -15,7 +15,7 @@ smoother:                     # solvers.KinematicSmoother
   corridor_weight: 10.0       # rho of the corridor rows' (comfort wins where both cannot hold)
   heading_speed_floor_mps: 1.0  # below about this speed the heading leans on the reference
   max_slip: 0.3               # lateral speed across the base heading per unit forward speed (soft)
-  max_passes: 5               # later passes (relinearised, rows tightened) only if the exact comfort check fails
+  max_passes: 15              # later passes (relinearised, rows tightened) only if the exact comfort check fails
   tighten: 0.9                # a failing row's bound is scaled by tighten x bound / value
   backend: osqp               # osqp | daqp (direct, persistent, warm) | clarabel | proxqp | piqp | qpsolvers:osqp | qpsolvers:daqp
   backend_eps: 1.0e-7         # absolute tolerance given to the qpsolvers back ends

@@ -45,7 +45,9 @@ MAX_ABS_PREVIOUS_M = 1e4
 class ModelStage(StrictModel):
     enabled: bool = True
     checkpoint: str = "checkpoints/anchdrive.pt"
-    denoising_steps: int | None = Field(None, ge=1, le=5)
+    denoising_steps: int | None = Field(1, ge=1, le=5)
+    """DDIM steps from the hybrid anchors (null: the checkpoint's, 2). One is as good on val (+0.09 ± 0.12
+    EPDMS, docs/RESULTS.md) for one decoder pass less."""
     device: str = "cpu"
     seed: int = 0
     torch_threads: int | None = Field(1, ge=1)
@@ -269,41 +271,54 @@ class HybridPlanner:
             raise ValueError(f"previous_xyh: {len(previous_xyh)} plans for {len(scenes)} scenes")
         previous = [_previous_plan(p) for p in (previous_xyh if previous_xyh is not None else [None] * len(scenes))]
         observations = [s.observation() for s in scenes]
+        fallbacks: list[list[str]] = [[] for _ in scenes]
+        # the PDM-Closed proposals first, so the model's head call scores them beside its own modes
+        rule, rule_ms, extra = [None] * len(scenes), [0.0] * len(scenes), None
+        if self.policy is not None and self.config.proposals.include_pdm:
+            for k, obs in enumerate(observations):
+                t = time.perf_counter()
+                rule[k] = self._fallback_proposals(obs, fallbacks[k])
+                rule_ms[k] = (time.perf_counter() - t) * 1e3
+            extra = [np.concatenate([r[0], brake_in_lane_plan(obs, self.config.proposals.brake_decel_mps2)[None]])
+                     for r, obs in zip(rule, observations)]
         t0 = time.perf_counter()
         model_pass, model_failure = None, None
         if self.policy is not None:
             try:
-                model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts)
+                model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts, extra_xyh=extra)
             except Exception as exc:
                 model_failure = f"model_failed: {type(exc).__name__}: {exc}"
         model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))
         results = []
         for k, obs in enumerate(observations):
-            fallbacks = []
+            notes = []
             if self.config.model.enabled and self.policy is None:
-                fallbacks.append(f"model_unavailable: {self.model_error}")
+                notes.append(f"model_unavailable: {self.model_error}")
             if model_failure:
-                fallbacks.append(model_failure)
+                notes.append(model_failure)
             prev, note = previous[k]
             if note:
-                fallbacks.append(note)
+                notes.append(note)
+            fallbacks[k][:0] = notes
             props = model_pass.proposals[k] if model_pass is not None else None
-            learned = None if model_pass is None else _LearnedScorer(model_pass, k, fallbacks)
-            results.append(self._finish(obs, props, learned, fallbacks, model_ms, prev))
+            learned = None if model_pass is None else _LearnedScorer(model_pass, k, fallbacks[k])
+            results.append(self._finish(obs, props, learned, fallbacks[k], model_ms, prev, rule[k], rule_ms[k]))
         return results
 
     def _finish(self, scene: Scene, props, learned: "_LearnedScorer | None", fallbacks: list[str], model_ms: float,
-                previous: np.ndarray | None) -> PlanResult:
+                previous: np.ndarray | None, rule: tuple[np.ndarray, str] | None = None,
+                rule_ms: float = 0.0) -> PlanResult:
         timings = {"model": model_ms}
         # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane; the
         #    model's learned sub-scores of every candidate (on the scene it already encoded)
         t = time.perf_counter()
         forecast = self._learned_forecast(scene, props, fallbacks)
-        pool = self._candidates(scene, props, fallbacks, forecast)
+        pool = self._candidates(scene, props, fallbacks, rule)
         learned_scores = None
-        if learned is not None and props is not None and props.subscores is not None and self.config.learned.blend:
+        if (learned is not None and pool.source == "model" and props.subscores is not None
+                and self.config.learned.blend):
             learned_scores = learned.pool(props, pool.plans_xyh)
-        timings["proposals"] = (time.perf_counter() - t) * 1e3
+        timings["proposals"] = rule_ms + (time.perf_counter() - t) * 1e3
 
         # 2. plausibility: nothing that drives backwards or flips its heading may win
         plausible = plausible_plans(pool.plans_xyh, scene, self.config.plausibility)
@@ -356,19 +371,21 @@ class HybridPlanner:
             fallbacks.append(f"learned_forecast_unusable: {exc}; rule forecasts used")
             return None
 
-    def _candidates(self, scene: Scene, props, fallbacks: list[str], forecast=None) -> _Candidates:
+    def _candidates(self, scene: Scene, props, fallbacks: list[str], rule: tuple[np.ndarray, str] | None = None
+                    ) -> _Candidates:
+        """The pool; `rule`: the PDM-Closed proposals when already computed (else computed here if needed)."""
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
             source, n_model = "model", len(props.trajectories_xyh)
             if self.config.proposals.include_pdm:
-                pdm, pdm_source = self._fallback_proposals(scene, fallbacks, forecast)
+                pdm, pdm_source = rule or self._fallback_proposals(scene, fallbacks)
                 cands, anchors = np.concatenate([cands, pdm]), np.concatenate([anchors, pdm])
                 labels, conf = labels + (pdm_source,) * len(pdm), np.concatenate([conf, np.zeros(len(pdm))])
         else:
             if props is not None:
                 fallbacks.append("model_output_not_finite")
-            cands, source = self._fallback_proposals(scene, fallbacks, forecast)
+            cands, source = rule or self._fallback_proposals(scene, fallbacks)
             anchors, labels, conf, n_model = cands, (source,) * len(cands), np.zeros(len(cands)), 0
         brake = brake_in_lane_plan(scene, self.config.proposals.brake_decel_mps2)[None]
         return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
@@ -376,11 +393,12 @@ class HybridPlanner:
                            labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source,
                            from_model=np.arange(len(labels) + 1) < n_model)
 
-    def _fallback_proposals(self, scene: Scene, fallbacks: list[str], forecast=None) -> tuple[np.ndarray, str]:
-        """PDM-Closed proposals (the rank scorer's reference set), else constant velocity."""
+    def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
+        """PDM-Closed proposals (the rank scorer's reference set, with the rule forecasts: the rule half
+        proposes as PDM-Closed does, whatever forecasts the ranking uses), else constant velocity."""
         if self.config.fallback.pdm_closed:
             try:
-                return np.asarray(self.scorer.context(scene, forecast).proposals.poses_xyh), "pdm_closed"
+                return np.asarray(self.scorer.context(scene).proposals.poses_xyh), "pdm_closed"
             except Exception as exc:
                 fallbacks.append(f"pdm_closed_failed: {type(exc).__name__}: {exc}")
         return constant_velocity_plan(scene)[None], "constant_velocity"
@@ -489,7 +507,9 @@ class _LearnedScorer:
     def pool(self, props, plans_xyh: np.ndarray) -> dict[str, np.ndarray] | None:
         """Learned scores of the whole pool: the model's own candidates, then the extra ones."""
         n = len(props.trajectories_xyh)
-        extra = self.scores(plans_xyh[n:])
+        extra = props.extra_subscores
+        if extra is None or len(next(iter(extra.values()))) != len(plans_xyh) - n:
+            extra = self.scores(plans_xyh[n:])
         if extra is None:
             return None
         return {k: np.concatenate([v, extra[k]]) for k, v in props.subscores.items()}

@@ -153,7 +153,7 @@ class SmootherConfig(_SolverSchema):
     max_slip: float = Field(0.3, gt=0)
     """Largest lateral speed across the base heading per unit forward speed (soft): a car does
     not slide sideways, least of all at rest."""
-    max_passes: int = Field(5, ge=1)
+    max_passes: int = Field(15, ge=1)
     """QP solves per call: a pass after the first runs only when the exact comfort check fails,
     relinearised around the previous pass and with the rows tightened where the check failed."""
     tighten: float = Field(0.9, gt=0, lt=1)

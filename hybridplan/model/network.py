@@ -76,6 +76,7 @@ class SampleOutput:
     selection: torch.Tensor      # (B, M) the score the top mode is chosen by
     forecast: Forecast | None
     context: Context
+    extra_subscores: torch.Tensor | None = None  # (B, E, 8) of the `extra_xy` candidates given to `sample`
 
 
 class DynamicAnchorGenerator(nn.Module):
@@ -352,9 +353,11 @@ class AnchDriveNet(nn.Module):
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
     def sample(self, batch: dict[str, torch.Tensor], steps: int, noise_n: torch.Tensor | None = None,
-               inference_t: int | None = None) -> SampleOutput:
+               inference_t: int | None = None, extra_xy: torch.Tensor | None = None) -> SampleOutput:
         """Truncated DDIM from the hybrid anchors. `noise_n` (B, M, 4, 2) is the standard normal draw
-        of each scene (zeros when None); the samples start at `inference_t` (config default)."""
+        of each scene (zeros when None); the samples start at `inference_t` (config default).
+        `extra_xy` (B, E, 8, 2): other candidates (e.g. rule-based proposals) whose learned sub-scores
+        come from the same head call as the modes' (one call instead of two at batch 1)."""
         ctx = self.encode(batch)
         anchors, _ = self.hybrid_anchors(ctx)
         start = self.config.diffusion.inference_t if inference_t is None else inference_t
@@ -367,10 +370,14 @@ class AnchDriveNet(nn.Module):
             x = self.scheduler.step(out.coeffs_n, t, x, ts[i + 1] if i + 1 < len(ts) else -1)
         poses = self.poses(x, ctx)
         scores = out.logit.softmax(dim=-1) if self.config.loss.score == "ce" else out.logit.sigmoid()
-        sub = None if self.subscore_head is None else self.subscore_logits(ctx, poses[..., :2]).sigmoid()
+        sub = extra = None
+        if self.subscore_head is not None:
+            cand = poses[..., :2] if extra_xy is None else torch.cat([poses[..., :2], extra_xy.to(poses)], dim=1)
+            sub = self.subscore_logits(ctx, cand).sigmoid()
+            sub, extra = sub[:, :poses.shape[1]], (None if extra_xy is None else sub[:, poses.shape[1]:])
         prior = self.imitation_prior(scores, self.points(anchors, ctx))
         return SampleOutput(poses, scores, self.poses(anchors, ctx), sub, self.selection_score(prior, sub),
-                            ctx.forecast, ctx)
+                            ctx.forecast, ctx, extra)
 
     def imitation_prior(self, scores: torch.Tensor, anchor_xy: torch.Tensor) -> torch.Tensor:
         """The imitation score the selection reads (B, M). With static positives (`loss.positive: static`)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -47,6 +48,8 @@ class Proposals:
     subscores: dict[str, np.ndarray] | None = None
     """Learned sub-score probabilities (M,) per name of `SUBSCORE_NAMES`, or None without the head."""
     forecast: AgentForecast | None = None
+    extra_subscores: dict[str, np.ndarray] | None = None
+    """Learned sub-scores (E,) per name of the `extra_xyh` candidates given to `AnchDrivePolicy.run`."""
 
     @property
     def best_index(self) -> int:
@@ -163,21 +166,41 @@ class AnchDrivePolicy:
         return torch.stack(out).to(self.device)
 
     @torch.inference_mode()
-    def run(self, scenes: list[Scene], forecasts: bool = True) -> "ModelPass":
+    def run(self, scenes: list[Scene], forecasts: bool = True,
+            extra_xyh: Sequence[np.ndarray] | None = None) -> "ModelPass":
         """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates.
         `forecasts=False` leaves `Proposals.forecast` None (the head still runs: the sub-scores read it),
-        saving the conversion to 0.1 s agent tracks (about 1 ms per scene) for callers that do not use them."""
-        out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t)
+        saving the conversion to 0.1 s agent tracks (about 1 ms per scene) for callers that do not use them.
+        `extra_xyh`: per scene, other candidates (E_i, 8, ≥2) known before the pass (e.g. rule-based
+        proposals); their learned sub-scores come from the modes' head call (`Proposals.extra_subscores`)."""
+        extra, counts = self._extra(scenes, extra_xyh)
+        out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t, extra)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()
         sub = None if out.subscores is None else out.subscores.cpu().numpy()
+        extra_sub = None if out.extra_subscores is None else out.extra_subscores.cpu().numpy()
         forecasts = self._forecasts(out.context, scenes) if forecasts else [None] * len(scenes)
         src = self.net.anchor_sources
         proposals = [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64),
                                anchors[i].astype(np.float64), src, selection[i].astype(np.float64),
-                               None if sub is None else _named(sub[i]), forecasts[i])
+                               None if sub is None else _named(sub[i]), forecasts[i],
+                               None if extra_sub is None else _named(extra_sub[i, :counts[i]]))
                      for i in range(len(scenes))]
         return ModelPass(self, out.context, proposals)
+
+    def _extra(self, scenes: list[Scene], extra_xyh: Sequence[np.ndarray] | None):
+        """The extra candidates as one zero-padded tensor (B, max E, 8, 2) and their counts, or (None, None)."""
+        if extra_xyh is None:
+            return None, None
+        if len(extra_xyh) != len(scenes):
+            raise ValueError(f"extra_xyh: {len(extra_xyh)} candidate sets for {len(scenes)} scenes")
+        arrays = [np.asarray(x, dtype=np.float32).reshape(-1, len(POSE_TIMES_S), np.shape(x)[-1])[..., :2]
+                  for x in extra_xyh]
+        counts = [len(a) for a in arrays]
+        out = np.zeros((len(arrays), max(counts, default=0), len(POSE_TIMES_S), 2), np.float32)
+        for i, a in enumerate(arrays):
+            out[i, :len(a)] = a
+        return torch.from_numpy(out).to(self.device), counts
 
     def propose_batch(self, scenes: list[Scene]) -> list[Proposals]:
         return self.run(scenes).proposals if scenes else []

@@ -263,6 +263,22 @@ def test_model_pass_scores_extra_candidates_like_its_own(scenes):
     assert set(extra) == set(SUBSCORE_NAMES) and extra["NC"].shape == (3,)
 
 
+def test_extra_candidates_scored_in_the_pass_match_a_separate_call(scenes):
+    policy = AnchDrivePolicy.from_config(_tiny())
+    rng = np.random.default_rng(0)
+    extra = [rng.normal(0, 5, (3, 8, 3)), rng.normal(0, 5, (1, 8, 3))]     # padded to 3 for the second scene
+    plain, joint = policy.run(scenes[:2]), policy.run(scenes[:2], extra_xyh=extra)
+    for i in range(2):
+        a, b = plain.proposals[i], joint.proposals[i]
+        assert a.extra_subscores is None and np.array_equal(a.trajectories_xyh, b.trajectories_xyh)
+        assert all(np.allclose(a.subscores[k], b.subscores[k], atol=1e-6) for k in SUBSCORE_NAMES)
+        alone = plain.subscores(i, extra[i])
+        assert all(b.extra_subscores[k].shape == (len(extra[i]),) for k in SUBSCORE_NAMES)
+        assert all(np.allclose(b.extra_subscores[k], alone[k], atol=1e-6) for k in SUBSCORE_NAMES)
+    with pytest.raises(ValueError, match="extra_xyh: 1 candidate sets for 2 scenes"):
+        policy.run(scenes[:2], extra_xyh=extra[:1])
+
+
 def test_map_probes_read_the_drivable_area_under_the_box():
     from hybridplan.data.synthetic import straight_road
     from hybridplan.model.network import box_probe_points

@@ -105,3 +105,26 @@ def test_robust_rule_for_the_model_candidates_only():
         np.testing.assert_array_equal(b.sub_scores[name][~model], a.sub_scores[name][~model])
     assert np.any(robust.nc < a.sub_scores["NC"][model]), "the braking lead condemns a mode one future calls safe"
     assert plain.robust_scorer is None
+
+
+def test_one_head_call_scores_the_whole_pool(monkeypatch):
+    """The PDM and brake candidates are scored in the model pass beside its own modes: one sub-score head
+    call per plan (the re-check of a smoothed plan adds one), with the scores of a separate call."""
+    planner = HybridPlanner.from_config(overrides=["smoother.enabled=false"])
+    net = planner.policy.net
+    calls = []
+    real = net.subscore_logits
+
+    def counted(ctx, xy):
+        calls.append(xy.shape[1])
+        return real(ctx, xy)
+
+    monkeypatch.setattr(net, "subscore_logits", counted)
+    scene = synthetic.lead_vehicle_braking().observation()
+    result = planner.plan(scene)
+    m = len(result.candidates_xyh)
+    assert calls == [m], "one call over all candidates"
+    n = (np.asarray(result.anchor_source) != "pdm_closed").sum() - 1       # the model's modes (not the brake)
+    alone = planner.policy.run([scene]).subscores(0, result.candidates_xyh[n:])
+    for name, v in alone.items():
+        np.testing.assert_allclose(result.learned_scores[name][n:], v, atol=1e-6)

@@ -94,6 +94,8 @@ def test_non_finite_model_output_falls_back(monkeypatch):
     result = planner.plan(synthetic.straight_road())
     _check(result)
     assert "model_output_not_finite" in result.fallbacks
+    assert result.learned_scores is None, "the fallback pool is ranked by the rules alone"
+    assert not any(f.startswith("learned_scores_failed") for f in result.fallbacks)
 
 
 def test_smoother_failure_keeps_raw_winner(monkeypatch):
