@@ -49,6 +49,9 @@ forecast:                           # rank mode only (eval uses recorded futures
   min_speed_mps: 0.5                # slower agents keep constant velocity
   max_heading_diff_rad: 0.6         # lane direction vs agent heading to follow the lane
   offset_decay_time_s: null         # lateral offset to the centerline: null keeps it
+  accel_gain: 1.0                   # fraction of the observed acceleration kept along the lane (0: t0 speed)
+  accel_time_s: 2.0                 #   for this long, then the speed reached
+  accel_limits_mps2: [-6.0, 0.0]    #   clipped to these bounds: braking only (val: docs/RESULTS.md)
 robust:                             # rank mode only: NC and TTC are the worst over each agent's kept futures
   enabled: true                     # false: each agent's most likely future alone
   min_probability: 0.1              # forecast modes at least this likely (and each agent's most likely one)

@@ -3,11 +3,13 @@
     python scripts/eval_forecasts.py --data CACHE [--checkpoint checkpoints/anchdrive.pt] [--split val]
         [--max-samples N] [--out runs/forecasts.json]
 
-For every sample, the agents in the model's object slots (the nearest `max_objects`) with a recorded future are
-compared at the 8 pose times (0.5 .. 4 s, recorded poses only): ADE / FDE of the single forecast (k = 1: mode
-0, trained as the conditional median) and minADE / minFDE over the k = 6 modes of the learned forecast, and the single future of constant velocity and of the rank scorer's
-lane-following forecaster (`scoring.forecast.LaneFollowingForecaster`). FDE is at the last recorded pose. Results
-per agent type; the last line printed is one JSON object.
+For every sample, the agents in the model's object slots (the nearest `max_objects`) with a recorded future
+are compared at the 8 pose times (0.5 .. 4 s, recorded poses only): ADE / FDE of the single forecast (k = 1:
+mode 0, trained as the conditional median) and minADE / minFDE over the k = 6 modes of the learned forecast,
+and the single future of constant velocity, of the rank scorer's lane-following forecaster
+(`scoring.forecast.LaneFollowingForecaster` as `configs/scoring.yaml` sets it: the braking seen at t0 kept
+for 2 s) and of the same rule at the t0 speed (`lane_following_t0_speed`). FDE is at the last recorded pose.
+Results per agent type; the last line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from hybridplan.data.cache import SceneCache  # noqa: E402
 from hybridplan.model import AnchDrivePolicy  # noqa: E402
 from hybridplan.scene import AgentType  # noqa: E402
+from hybridplan.scoring import load_scoring_config  # noqa: E402
 from hybridplan.scoring.forecast import ConstantVelocityForecaster  # noqa: E402
 from hybridplan.scoring.forecast import LaneFollowingForecaster  # noqa: E402
 
@@ -41,7 +44,9 @@ def _errors(pred_xy: np.ndarray, gt_xy: np.ndarray, valid: np.ndarray) -> tuple[
 
 
 def evaluate(policy: AnchDrivePolicy, cache: SceneCache, rows, batch: int = 32) -> dict:
-    cv, lane = ConstantVelocityForecaster(), LaneFollowingForecaster()
+    cv = ConstantVelocityForecaster()
+    lane = LaneFollowingForecaster.from_config(load_scoring_config().forecast)
+    lane_t0 = LaneFollowingForecaster.from_config(load_scoring_config(overrides=["forecast.accel_gain=0"]).forecast)
     sums: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
     for i in range(0, len(rows), batch):
         scenes = [cache.scene(r) for r in rows[i:i + batch]]
@@ -53,8 +58,9 @@ def evaluate(policy: AnchDrivePolicy, cache: SceneCache, rows, batch: int = 32) 
                 continue
             truth = scene.require_truth().agent_futures
             obs = scene.observation()
-            rule = {"constant_velocity": cv.forecast(obs.agents), "lane_following": lane.forecast(obs.agents,
-                                                                                                  map_data=obs.map)}
+            rule = {"constant_velocity": cv.forecast(obs.agents),
+                    "lane_following": lane.forecast(obs.agents, map_data=obs.map),
+                    "lane_following_t0_speed": lane_t0.forecast(obs.agents, map_data=obs.map)}
             for slot, row in enumerate(fc.agent_rows):
                 valid = truth.valid[row, POSE_STEPS]
                 if not valid.any():
@@ -90,10 +96,10 @@ def main(argv=None) -> int:
     step = max(1, len(rows) // args.max_samples)
     rows = rows[::step][: args.max_samples]
     result = evaluate(AnchDrivePolicy.from_checkpoint(args.checkpoint), cache, rows)
-    names = ("learned_k1", "learned_k6", "constant_velocity", "lane_following")
-    print(f"{'type':<12}{'agents':>8}" + "".join(f"{n + ' ADE/FDE':>30}" for n in names))
+    names = ("learned_k1", "learned_k6", "constant_velocity", "lane_following", "lane_following_t0_speed")
+    print(f"{'type':<12}{'agents':>8}" + "".join(f"{n + ' ADE/FDE':>34}" for n in names))
     for kind, m in sorted(result.items(), key=lambda kv: -kv[1]["count"]):
-        print(f"{kind:<12}{m['count']:>8}" + "".join(f"{m[n + '_ade_m']:>15.2f}{m[n + '_fde_m']:>15.2f}"
+        print(f"{kind:<12}{m['count']:>8}" + "".join(f"{m[n + '_ade_m']:>17.2f}{m[n + '_fde_m']:>17.2f}"
                                                    for n in names))
     summary = {"split": args.split, "samples": len(rows), "checkpoint": Path(args.checkpoint).name, "by_type": result}
     if args.out:

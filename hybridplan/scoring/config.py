@@ -167,6 +167,22 @@ class ForecastConfig(StrictModel):
     """lane_following: a lane is followed only if its direction is this close to the agent heading."""
     offset_decay_time_s: float | None = Field(None, gt=0)
     """lane_following: time constant of the lateral offset's decay to the centerline; null keeps it."""
+    accel_gain: float = Field(1.0, ge=0, le=1)
+    """lane_following: along its lane an agent keeps this fraction of the acceleration seen over its last
+    history interval (`forecast.observed_accel_mps2`) for `accel_time_s`, then its speed; 0 keeps the t0
+    speed. The default keeps a lead's braking (val, docs/RESULTS.md)."""
+    accel_time_s: float = Field(2.0, gt=0)
+    """lane_following: how long the observed acceleration is kept."""
+    accel_limits_mps2: tuple[float, float] = (-6.0, 0.0)
+    """lane_following: the kept acceleration is clipped to these bounds; the default upper bound 0 keeps
+    braking only (a braking agent stops and stays)."""
+
+    @model_validator(mode="after")
+    def _limits(self):
+        lo, hi = self.accel_limits_mps2
+        if not lo <= 0.0 <= hi:
+            raise ValueError(f"forecast.accel_limits_mps2: need lower <= 0 <= upper, got {[lo, hi]}")
+        return self
 
 
 class BrakeLeadConfig(StrictModel):

@@ -3,11 +3,14 @@
 A moving agent (speed above `min_speed_mps`, moving forward along its heading) that stands in a
 lane whose direction is within `max_heading_diff_rad` of its heading drives along that lane's
 centerline, continued through the straightest successor at each lane end (`build_route` /
-`_pick_successor` with `Command.STRAIGHT`), at its t0 speed. It keeps its signed lateral offset
-from the centerline (decayed with time constant `offset_decay_time_s` when set) and its box takes
-the path's tangent heading after t0. Past the end of the lane graph it goes straight on along the
-last tangent. Every other agent, and every agent when no map is given, gets exactly the
-constant-velocity forecast.
+`_pick_successor` with `Command.STRAIGHT`). Along it, it keeps `accel_gain` times the acceleration
+seen at t0 (`observed_accel_mps2`, clipped to `accel_limits_mps2`: by default braking only) for
+`accel_time_s`, then the speed reached, and a braking agent stops and stays (`along_track`);
+`accel_gain` 0 gives the t0 speed. It keeps its signed lateral offset from the centerline
+(decayed with time constant `offset_decay_time_s` when set) and its box takes the path's tangent
+heading after t0. Past the end of the lane graph it goes straight on along the last tangent.
+Every other agent, and every agent when no map is given, gets exactly the constant-velocity
+forecast.
 
 All agents are handled with a handful of array operations over one flat table of the map's
 centerline points (built once per `LaneIndex`): one STRtree query for the containing lanes, one
@@ -25,7 +28,7 @@ import shapely
 
 from hybridplan.geometry import locate_on_polylines
 from hybridplan.lanegraph import LaneIndex
-from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Agents, MapData, wrap_angle
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, Agents, MapData, wrap_angle
 from hybridplan.scoring.agents import AgentTracks, tracks_from_states
 from hybridplan.scoring.cache import IdentityCache
 
@@ -63,6 +66,35 @@ class ConstantVelocityForecaster:
         heading = np.repeat(np.asarray(agents.heading_rad, dtype=np.float64).reshape(n, 1), n_steps, axis=1)
         speed = np.repeat(np.linalg.norm(vel, axis=1)[:, None], n_steps, axis=1)
         return tracks_from_states(agents, xy, heading, speed, np.ones((n, n_steps), dtype=bool))
+
+
+def observed_accel_mps2(agents: Agents) -> np.ndarray:
+    """Per agent, the acceleration over its last history interval: the t0 speed against the mean speed
+    between the last two history samples, over half their interval. 0 where the earlier sample is
+    unobserved. (A minmod of this and the interval before, which ignores NGSIM's position noise,
+    forecast better but ranked no better on val: docs/RESULTS.md.)"""
+    hist = np.asarray(agents.history_xy_m, dtype=np.float64)
+    if len(agents) == 0 or hist.shape[1] < 2:
+        return np.zeros(len(agents))
+    dt = float(HISTORY_TIMES_S[-1] - HISTORY_TIMES_S[-2])
+    v_mid = np.linalg.norm(hist[:, -1] - hist[:, -2], axis=1) / dt
+    v0 = np.linalg.norm(np.asarray(agents.velocity_mps, dtype=np.float64), axis=1)
+    accel = (v0 - v_mid) / (0.5 * dt)
+    return np.where(np.asarray(agents.history_valid)[:, -2] & np.isfinite(accel), accel, 0.0)
+
+
+def along_track(speed_mps: np.ndarray, accel_mps2: np.ndarray, accel_time_s: float,
+                t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance driven (A, T) and speed (A, T) at times `t_s` from t0 speeds (A,) under a constant
+    acceleration (A,) kept for `accel_time_s`, then constant speed; a decelerating agent stops and stays."""
+    v0, a = speed_mps[:, None], accel_mps2[:, None]
+    if not np.any(accel_mps2):
+        return v0 * t_s[None, :], np.repeat(v0, len(t_s), axis=1)
+    t_stop = np.where(a < 0, v0 / np.maximum(-a, 1e-12), np.inf)
+    t_acc = np.minimum(np.minimum(t_s[None, :], accel_time_s), t_stop)
+    v_end = np.maximum(v0 + a * t_acc, 0.0)
+    dist = v0 * t_acc + 0.5 * a * t_acc ** 2 + np.where(t_acc < t_stop, v_end, 0.0) * (t_s[None, :] - t_acc)
+    return dist, v_end
 
 
 def make_forecaster(config: "ForecastConfig | str") -> Forecaster:
@@ -103,17 +135,22 @@ class LaneFollowingForecaster:
     """
 
     def __init__(self, min_speed_mps: float = 0.5, max_heading_diff_rad: float = 0.6,
-                 offset_decay_time_s: float | None = None, cache_size: int = 4):
+                 offset_decay_time_s: float | None = None, accel_gain: float = 1.0, accel_time_s: float = 2.0,
+                 accel_limits_mps2: tuple[float, float] = (-6.0, 0.0), cache_size: int = 4):
         self.min_speed_mps = float(min_speed_mps)
         self.max_heading_diff_rad = float(max_heading_diff_rad)
         self.offset_decay_time_s = offset_decay_time_s
+        self.accel_gain = float(accel_gain)
+        self.accel_time_s = float(accel_time_s)
+        self.accel_limits_mps2 = (float(accel_limits_mps2[0]), float(accel_limits_mps2[1]))
         self._cv = ConstantVelocityForecaster()
         self._indices = IdentityCache(cache_size)
         self._tables = IdentityCache(cache_size)
 
     @classmethod
     def from_config(cls, cfg) -> "LaneFollowingForecaster":
-        return cls(cfg.min_speed_mps, cfg.max_heading_diff_rad, cfg.offset_decay_time_s)
+        return cls(cfg.min_speed_mps, cfg.max_heading_diff_rad, cfg.offset_decay_time_s, cfg.accel_gain,
+                   cfg.accel_time_s, tuple(cfg.accel_limits_mps2))
 
     # ------------------------------------------------------------------ public
     def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
@@ -130,13 +167,17 @@ class LaneFollowingForecaster:
         rows, cols, s0, d0 = match
         speed = np.linalg.norm(np.asarray(agents.velocity_mps, dtype=np.float64)[rows], axis=1)
         t = np.arange(n_steps) * dt_s
-        xy, heading, usable = self._along_chains(table, cols, s0, d0, speed, t)
-        rows = rows[usable]
+        accel = self.accel_gain * observed_accel_mps2(agents)[rows] if self.accel_gain else np.zeros_like(speed)
+        dist, speed_t = along_track(speed, np.clip(accel, *self.accel_limits_mps2), self.accel_time_s, t)
+        xy, heading, usable = self._along_chains(table, cols, s0, d0, dist, t)
+        rows, speed_t = rows[usable], speed_t[usable]
         out_xy = cv.xy_m.copy()
         out_h = cv.heading_rad.copy()
+        out_v = cv.speed_mps.copy()
         out_xy[rows, 1:] = xy[usable, 1:]  # step 0 stays the observed box, as in the constant-velocity forecast
         out_h[rows, 1:] = heading[usable, 1:]
-        return tracks_from_states(agents, out_xy, out_h, cv.speed_mps, cv.valid)
+        out_v[rows, 1:] = speed_t[:, 1:]
+        return tracks_from_states(agents, out_xy, out_h, out_v, cv.valid)
 
     def match_lanes(self, agents: Agents, index: LaneIndex, table: "_LaneTable | None" = None):
         """The agents that follow a lane: (agent rows, lane columns in `index.lanes`, arclength on the
@@ -177,11 +218,12 @@ class LaneFollowingForecaster:
     def _table(self, index: LaneIndex) -> "_LaneTable":
         return self._tables.get((index,), lambda: _LaneTable(index))
 
-    def _along_chains(self, table: "_LaneTable", cols, s0, d0, speed, t):
-        """Poses (A, T, 2), headings (A, T) of agents driving along their lanes' chains, and which are usable."""
+    def _along_chains(self, table: "_LaneTable", cols, s0, d0, dist, t):
+        """Poses (A, T, 2), headings (A, T) of agents driving `dist` (A, T) along their lanes' chains, and
+        which are usable."""
         need: dict[int, float] = {}
-        for c, s, v in zip(cols.tolist(), s0.tolist(), speed.tolist()):
-            need[c] = max(need.get(c, 0.0), s + v * float(t[-1]) + _CHAIN_MARGIN_M)
+        for c, s, d in zip(cols.tolist(), s0.tolist(), dist[:, -1].tolist()):
+            need[c] = max(need.get(c, 0.0), s + d + _CHAIN_MARGIN_M)
         chain_of = {c: i for i, c in enumerate(need)}
         # one flat array of every chain's points; chains are separated by a 1 m gap in arclength
         point_ids, chain_ids = [], []
@@ -206,7 +248,7 @@ class LaneFollowingForecaster:
         first, last_seg = starts[ch], ends[ch] - 1
         base = cum[first]
         total = cum[ends[ch]] - base
-        s = s0[:, None] + speed[:, None] * t[None, :]                      # (A, T) on each chain
+        s = s0[:, None] + dist                                              # (A, T) on each chain
         i = np.searchsorted(cum, base[:, None] + np.minimum(s, total[:, None]), side="right") - 1
         i = np.clip(i, first[:, None], np.maximum(last_seg, first)[:, None])
         seg = pts[np.minimum(i + 1, len(pts) - 1)] - pts[i]

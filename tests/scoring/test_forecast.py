@@ -1,5 +1,7 @@
 """Rank-mode forecasts: lane following on the map, constant velocity where no lane fits."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import shapely
@@ -11,7 +13,8 @@ from hybridplan.lanegraph import LaneIndex, build_route, project
 from hybridplan.scene import Agents, AgentType, MapData
 from hybridplan.scoring import EPDMScorer, load_scoring_config
 from hybridplan.scoring.config import ForecastConfig
-from hybridplan.scoring.forecast import ConstantVelocityForecaster, LaneFollowingForecaster, make_forecaster
+from hybridplan.scoring.forecast import (ConstantVelocityForecaster, LaneFollowingForecaster, make_forecaster,
+                                        observed_accel_mps2)
 
 T = np.arange(41) * 0.1
 CV = ConstantVelocityForecaster()
@@ -141,6 +144,45 @@ def test_lateral_offset_kept_or_decayed():
     np.testing.assert_allclose(decayed.xy_m[0, :, 1], 0.8 * np.exp(-T), atol=1e-9)
 
 
+def braking_car(v0_mps=10.0, decel_mps2=2.0):
+    """A car on the x axis at t0 with speed v0 that has braked at `decel_mps2` over its history."""
+    times = np.array([-1.5, -1.0, -0.5, 0.0])
+    x = v0_mps * times - 0.5 * decel_mps2 * times ** 2
+    agents = agents_at([[0.0, 0.0]], 0.0, v0_mps)
+    return Agents(agents.id, agents.type, agents.xy_m, agents.heading_rad, agents.length_m, agents.width_m,
+                  agents.velocity_mps, np.column_stack([x, np.zeros(4)])[None], np.zeros((1, 4)),
+                  np.ones((1, 4), dtype=bool))
+
+
+def test_observed_acceleration_of_a_braking_car():
+    np.testing.assert_allclose(observed_accel_mps2(braking_car(10.0, 2.0)), [-2.0], atol=1e-9)
+    np.testing.assert_array_equal(observed_accel_mps2(agents_at([[0.0, 0.0]], 0.0, 10.0)), [0.0])  # no history
+    # only the last interval counts: braking before it, steady since
+    steady = braking_car(10.0, 0.0)
+    hist = steady.history_xy_m.copy()
+    hist[0, :2, 0] += [1.0, 0.5]
+    np.testing.assert_allclose(observed_accel_mps2(replace(steady, history_xy_m=hist)), [0.0], atol=1e-9)
+
+
+def test_braking_lead_forecast_stops_where_the_kinematics_say():
+    scene = straight_road(n_lanes=1)
+    agents = braking_car(10.0, 2.0)
+    kept = LaneFollowingForecaster(accel_gain=1.0, accel_time_s=10.0).forecast(agents, 61, 0.1, map_data=scene.map)
+    t = np.arange(61) * 0.1
+    expect = np.where(t < 5.0, 10.0 * t - t ** 2, 25.0)   # stops after 5 s, 25 m on
+    np.testing.assert_allclose(kept.xy_m[0, :, 0], expect, atol=1e-6)
+    np.testing.assert_allclose(kept.speed_mps[0, 1:], np.maximum(10.0 - 2.0 * t[1:], 0.0), atol=1e-6)
+    # kept for 2 s at half the gain: -1 m/s2 to 8 m/s, then constant speed
+    half = LaneFollowingForecaster(accel_gain=0.5, accel_time_s=2.0).forecast(agents, 41, 0.1, map_data=scene.map)
+    np.testing.assert_allclose(half.xy_m[0, [20, 40], 0], [18.0, 34.0], atol=1e-6)
+    # clipped: no deceleration kept, the t0-speed forecast exactly
+    none = LaneFollowingForecaster(accel_gain=1.0, accel_limits_mps2=(0.0, 3.0)).forecast(agents, 41, 0.1,
+                                                                                        map_data=scene.map)
+    assert_same_tracks(none, LaneFollowingForecaster(accel_gain=0.0).forecast(agents, 41, 0.1, map_data=scene.map))
+    np.testing.assert_allclose(LaneFollowingForecaster().forecast(agents, 41, 0.1, map_data=scene.map).xy_m[0, 20, 0],
+                               16.0, atol=1e-6)                    # the default keeps the braking for 2 s
+
+
 def test_lane_index_is_reused_and_results_match():
     scene = curve()
     agents = agents_at([[60 * np.sin(0.2), 60 * (1 - np.cos(0.2))]], 0.2, 10.0)
@@ -158,6 +200,11 @@ def test_config_selects_the_forecaster_and_its_thresholds():
     cfg = load_scoring_config(None, overrides=["forecast.min_speed_mps=2.0", "forecast.max_heading_diff_rad=0.2"])
     f = make_forecaster(cfg.forecast)
     assert (f.min_speed_mps, f.max_heading_diff_rad) == (2.0, 0.2)
+    f = make_forecaster(load_scoring_config(None, overrides=["forecast.accel_gain=0.5", "forecast.accel_time_s=1.0",
+                                                             "forecast.accel_limits_mps2=[-4.0, 0.0]"]).forecast)
+    assert (f.accel_gain, f.accel_time_s, f.accel_limits_mps2) == (0.5, 1.0, (-4.0, 0.0))
+    with pytest.raises(ConfigError, match="accel_limits_mps2"):
+        load_scoring_config({"forecast": {"accel_limits_mps2": [1.0, 3.0]}})
     assert isinstance(EPDMScorer(load_scoring_config(None, overrides=["forecast.kind=constant_velocity"]),
                                  mode="rank").forecaster, ConstantVelocityForecaster)
     with pytest.raises(ConfigError, match="forecast.kind"):

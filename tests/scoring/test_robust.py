@@ -1,5 +1,7 @@
 """Several futures per agent in rank mode: hypothesis rows, the robust rule, the per-scene forecast input."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -62,6 +64,33 @@ def test_queue_fast_plan_safe_under_the_rule_forecast_alone_but_not_under_the_ro
     assert ctx.tracks.agent_index.tolist() == [0, 1, 0]             # the lead, the standing car, the lead braking
     assert ctx.tracks.probability.tolist() == [1.0, 1.0, 0.0]       # the braking lead: a constructed row
     assert scorer("robust.enabled=false").score(obs, plans).nc.tolist() == [1.0, 1.0]
+
+
+def with_braking_history(obs, row: int, decel_mps2: float):
+    """`obs` with agent `row`'s history braking at `decel_mps2` up to its t0 state (straight along +x)."""
+    a = obs.agents
+    times = np.array([-1.5, -1.0, -0.5, 0.0])
+    v0 = float(np.linalg.norm(a.velocity_mps[row]))
+    hist = np.repeat(a.xy_m[:, None], 4, axis=1).copy()
+    hist[row, :, 0] = a.xy_m[row, 0] + v0 * times - 0.5 * decel_mps2 * times ** 2
+    valid = np.zeros((len(a), 4), dtype=bool)
+    valid[:, -1] = True
+    valid[row] = True
+    agents = replace(a, history_xy_m=hist, history_heading_rad=np.repeat(a.heading_rad[:, None], 4, axis=1),
+                     history_valid=valid)
+    return replace(obs, agents=agents)
+
+
+def test_queue_lead_seen_braking_is_forecast_to_stop_with_the_observed_acceleration():
+    obs = with_braking_history(queue(stopped_ahead=False).observation(), 0, 3.5)
+    plans = np.stack([constant_speed_plan(SPEED_MPS), braking_plan(SPEED_MPS, 3.5)])
+    steady = scorer("robust.enabled=false", "forecast.accel_gain=0.0").score(obs, plans)
+    assert steady.nc.tolist() == [1.0, 1.0]                          # the t0 speed: the lead keeps going
+    assert scorer("robust.enabled=false").score(queue(stopped_ahead=False).observation(), plans).nc.tolist() == [
+        1.0, 1.0]                                                    # no history, no acceleration seen
+    for time_s in (2.0, 4.0):                                        # the default keeps the braking for 2 s
+        kept = scorer("robust.enabled=false", f"forecast.accel_time_s={time_s}").score(obs, plans)
+        assert kept.nc.tolist() == [0.0, 1.0], time_s               # it brakes as seen: the fast plan hits it
 
 
 def test_braking_lead_triggers_junction_queue_or_always():
