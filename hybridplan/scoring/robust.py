@@ -25,6 +25,7 @@ import numpy as np
 from hybridplan.scene import AgentType, wrap_angle
 from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import BrakeLeadConfig, RobustConfig
+from hybridplan.scoring.forecast import along_track
 from hybridplan.scoring.geometry import MapGeometry, RouteGeometry
 
 VEHICLES = np.array([int(t) for t in (AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.MOTORCYCLE,
@@ -71,10 +72,10 @@ def braking_leads(likely: AgentTracks, geom: MapGeometry, route: RouteGeometry, 
     n_steps = lead.xy_m.shape[1]
     time = np.arange(n_steps) * dt_s
     v0 = lead.speed_mps[:, 0]
-    tt = np.minimum(time[None], (v0 / cfg.decel_mps2)[:, None])
     path_s = np.concatenate([np.zeros((len(lead), 1)),
                              np.cumsum(np.linalg.norm(np.diff(lead.xy_m, axis=1), axis=-1), axis=1)], axis=1)
-    s_brake = np.minimum(v0[:, None] * tt - 0.5 * cfg.decel_mps2 * tt * tt, path_s)
+    braking, _ = along_track(v0, np.full(len(v0), -cfg.decel_mps2), np.inf, time)
+    s_brake = np.minimum(braking, path_s)
     xy = np.empty_like(lead.xy_m)
     heading = np.empty_like(lead.heading_rad)
     for r in range(len(lead)):
