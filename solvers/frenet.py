@@ -110,6 +110,12 @@ class BaseFit:
         xy[:, 0] += self._t * speed_mps
         vel = self._vel_map @ acc
         vel[:, 0] += speed_mps
+        return self.frame_along(xy, vel, acc, ref_xy, ref_heading)
+
+    def frame_along(self, xy: np.ndarray, vel: np.ndarray, acc: np.ndarray, ref_xy: np.ndarray,
+                    ref_heading: np.ndarray) -> Frame:
+        """The frame of any trajectory (positions, velocities, accelerations (K, 2), start frame)
+        started in the initial state: the base's, or a solved pass's to work about it next."""
         cr, sr = np.cos(ref_heading), np.sin(ref_heading)
         along = cr * vel[:, 0] + sr * vel[:, 1]
         across = cr * vel[:, 1] - sr * vel[:, 0]

@@ -57,9 +57,14 @@ rotated there and the output back).
 5. *Check* with `solvers.comfort`, the HC metric's own Savitzky-Golay filters, on the 41 states
    with the ego history prepended when `InitialState.history_xyh` is given, as the scorer does.
    A failed check at or after t0 starts another pass (up to ``max_passes``; a failure in the
-   recorded past alone does not): relinearised at this solution, and with the rows of the
-   failing metric tightened near the failing samples (bound × tighten × bound / value). The pass closest to the bounds is returned, `comfort_ok` saying
-   whether it is inside them.
+   recorded past alone does not), with the rows of the failing metric tightened near the failing
+   samples (bound × tighten × bound / value). Where this solution is the most comfortable pass
+   so far and more comfortable than the point its pass was linearised at, the next pass works
+   about it in its own frame (`BaseFit.frame_along`: the deviations, and the frame-turn terms
+   the rows leave out, start at 0 again); otherwise it is relinearised at this solution in the
+   same frame. Comfort is measured at or after t0 (the history's own part is fixed): the pass
+   closest to the bounds there is returned, `comfort_ok` saying whether the whole series,
+   history included, is inside them.
 
 A call changes only q, l and u; the matrices are built once (OSQP refactorises only where its
 adaptive rho changes, DAQP keeps its factorisation), and the previous solution is always a
@@ -110,6 +115,8 @@ _RADIUS.update({"lon_jerk_mps3": (JERK_WINDOW + ACCEL_WINDOW) // 2, "jerk_mps3":
 _COLUMN = {"lon_accel_min_mps2": 0, "lon_accel_max_mps2": 0, **{name: SERIES.index(name) for name in ABS_METRICS}}
 """The `series_from_raw` column of each metric."""
 _LAT_JERK = 6
+_HUGE = 1e20
+"""Vector entries beyond this stop the passes (OSQP reads 1e30 as infinite)."""
 
 
 @dataclass(frozen=True)
@@ -154,17 +161,23 @@ class SmoothResult:
 class _Pass:
     """One solved pass: the QP point, its trajectory and the exact comfort check."""
 
+    frame: Frame
+    """The frame the pass's deviations are about."""
     signals: np.ndarray | None
-    """(2, 3, K), None: the base (all deviations 0)."""
+    """(2, 3, K), None: the frame's own trajectory (all deviations 0)."""
     free: np.ndarray | None
-    """The condensed QP's variables (free accelerations), None: the base."""
+    """The condensed QP's variables (free accelerations), None: the frame's own trajectory."""
     comp: Composition
     series: np.ndarray
     """(H + K, 7) `series_from_raw` of the history-prepended trajectory."""
     metrics: dict[str, float]
     bad: list[str]
+    """The metrics outside their bounds (history included)."""
+    pending: list[str]
+    """The metrics outside their bounds at or after t0: what another pass can still mend."""
     excess: float
-    """Σ over metrics of the relative excess beyond its bound (0: comfortable)."""
+    """Σ over the `pending` metrics of the relative excess beyond the bound, at or after t0 (0:
+    comfortable there)."""
 
 
 class _Mode:
@@ -276,23 +289,28 @@ class KinematicSmoother:
         best, best_vectors, status = None, None, QPStatus.UNSOLVED
         iterations, solve_time_s, passes = 0, 0.0, 0
         for passes in range(1, cfg.max_passes + 1):
-            vectors = self._vectors(mode, frame, lin, lower * scales, upper * scales)
+            vectors = self._vectors(mode, lin, lower * scales, upper * scales)
+            if not _usable(*vectors[:3]):
+                break
             sol = mode.backend.solve(*vectors[:3])
             iterations = -1 if min(iterations, sol.iterations) < 0 else iterations + sol.iterations
             solve_time_s += sol.solve_time_s
             status = sol.status
             if sol.accel is None:
                 break
-            current = self._evaluate(mode, frame, sol.accel, history)
+            current = self._evaluate(mode, lin.frame, sol.accel, history)
             if best is None or current.excess <= best.excess:
                 best, best_vectors = current, vectors
-            if not current.bad or not self._tighten(mode, scales, current):
+            if not current.pending or not self._tighten(mode, scales, current):
                 break
-            lin = current
+            if current is best and current.excess < lin.excess:  # work about it, in its own frame
+                lin = self._evaluate(mode, self._frame_along(current, ref_xy, ref_heading), None, history)
+            else:
+                lin = current
         success = best is not None
         if not success:
-            best, best_vectors = lin, self._vectors(mode, frame, lin, lower * scales, upper * scales)
-        return self._result(mode, best, best_vectors, frame, step, turn, status, success, iterations, passes,
+            best, best_vectors = lin, self._vectors(mode, lin, lower * scales, upper * scales)
+        return self._result(mode, best, best_vectors, step, turn, status, success, iterations, passes,
                             solve_time_s, start)
 
     # ----- pieces -------------------------------------------------------------------------
@@ -325,15 +343,24 @@ class KinematicSmoother:
         series = series_from_raw(mode.ops, lon_raw, lat_raw, heading)
         metrics = metrics_of_series(series)
         bad = comfort_violations(metrics, self.bounds)
-        excess = sum(max(0.0, metrics[name] / getattr(self.bounds, name) - 1.0) for name in bad)
+        future = metrics if history is None else metrics_of_series(series[mode.n_history:])
+        pending = bad if history is None else comfort_violations(future, self.bounds)
+        excess = sum(max(0.0, future[name] / getattr(self.bounds, name) - 1.0) for name in pending)
         free = None if accel is None else mode.qp.free_of(accel)
-        return _Pass(signals, free, comp, series, metrics, bad, excess)
+        return _Pass(frame, signals, free, comp, series, metrics, bad, pending, excess)
 
-    def _vectors(self, mode: _Mode, frame: Frame, lin: _Pass, lo: np.ndarray, hi: np.ndarray):
+    def _frame_along(self, solved: _Pass, ref_xy: np.ndarray, ref_heading: np.ndarray) -> Frame:
+        """The frame of a solved pass's trajectory: the next pass works about it, so its
+        deviations stay small and the frame-turn terms its rows leave out stay small too."""
+        comp, frame = solved.comp, solved.frame
+        velocity = comp.world(frame, np.column_stack([comp.v_lon, comp.v_lat]))
+        return self._base.frame_along(comp.xy, velocity, comp.world(frame, comp.accel_frame), ref_xy, ref_heading)
+
+    def _vectors(self, mode: _Mode, lin: _Pass, lo: np.ndarray, hi: np.ndarray):
         """(f, l, u, acceleration offsets) of a pass linearised at `lin`: each row bounds
         its quantity's value at `lin` plus the row's change from `lin`."""
         qp, h = mode.qp, mode.n_history
-        comp, series = lin.comp, lin.series
+        comp, series, frame = lin.comp, lin.series, lin.frame
         if lin.signals is None:
             pos, offset, rows = np.zeros((2, self._k)), comp.accel_frame, 0.0
         else:
@@ -358,7 +385,7 @@ class KinematicSmoother:
         """Scale down the rows of each failing metric near its failing samples at or after t0;
         False when there are none (the failure is in the recorded past alone)."""
         changed = False
-        for name in current.bad:
+        for name in current.pending:
             values = current.series[:, _COLUMN[name]]
             bound = getattr(self.bounds, name)
             ratio = np.abs(values) / bound if name in ABS_METRICS else values / bound
@@ -375,10 +402,10 @@ class KinematicSmoother:
                     changed = True
         return changed
 
-    def _result(self, mode: _Mode, best: _Pass, vectors, frame: Frame, step: int, turn: float, status: QPStatus,
+    def _result(self, mode: _Mode, best: _Pass, vectors, step: int, turn: float, status: QPStatus,
                 success: bool, iterations: int, passes: int, solve_time_s: float, start: float) -> SmoothResult:
         _, lower, upper, offset = vectors
-        qp, comp = mode.qp, best.comp
+        qp, comp, frame = mode.qp, best.comp, best.frame
         signals = np.zeros((2, 3, self._k)) if best.signals is None else best.signals
         rows = 0.0 if best.free is None else qp.row_values(best.free)
         excess = np.maximum(np.maximum(rows - upper, lower - rows), 0.0)
@@ -407,6 +434,14 @@ class KinematicSmoother:
             soft_violation=float(np.max(excess[qp.soft], initial=0.0)),
             backend=mode.backend.name,
         )
+
+
+def _usable(f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """The QP's vectors are ordered and finite (a bound may be infinite) and inside what solvers read
+    as finite: a pass about a wild point stops the passes instead."""
+    size = np.abs(np.concatenate([f, lower, upper]))
+    with np.errstate(invalid="ignore"):
+        return bool(np.all(lower <= upper) and np.all((size < _HUGE) | (size == np.inf)) and np.all(np.isfinite(f)))
 
 
 def _rotated_xy(xy: np.ndarray, angle_rad: float) -> np.ndarray:

@@ -51,6 +51,30 @@ def test_the_base_starts_in_the_initial_state_and_its_frame_follows_a_circle():
     assert np.max(np.abs(frame.ref_dev)) < 0.2
 
 
+def test_a_frame_along_a_composed_pass_carries_its_trajectory():
+    """`frame_along` of the base is the base's frame; of a composed pass, a frame whose own
+    trajectory (zero deviation) is that pass, so the next pass works about it."""
+    fit = _base()
+    ego = InitialState(8.0, 0.6)
+    ref_xy, ref_heading = dense_reference(circle(8.0, 0.2), 5, ego, DT)
+    frame = fit.frame(ref_xy, ref_heading, ego.speed_mps, ego.accel_mps2)
+    again = fit.frame_along(frame.xy, frame.vel, frame.acc, ref_xy, ref_heading)
+    for name in ("xy", "heading", "rate", "v_lon", "v_lat", "acc_frame", "ref_dev"):
+        np.testing.assert_allclose(getattr(again, name), getattr(frame, name), atol=1e-12)
+    pos_map, vel_map = integration_maps(K, DT)
+    lateral = 0.3 * np.sin(np.pi * T / 4.0)  # a lateral acceleration profile, started at rest
+    signals = np.zeros((2, 3, K))
+    signals[1] = [pos_map @ lateral, vel_map @ lateral, lateral]
+    comp = fit.compose(frame, signals)
+    moved = fit.frame_along(comp.xy, comp.world(frame, np.column_stack([comp.v_lon, comp.v_lat])),
+                            comp.world(frame, comp.accel_frame), ref_xy, ref_heading)
+    own = fit.compose(moved, None)
+    np.testing.assert_allclose(own.xy, comp.xy, atol=1e-12)
+    np.testing.assert_allclose(moved.xy[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(own.heading[1:], np.arctan2(moved.vel[1:, 1], moved.vel[1:, 0]), atol=2e-3)
+    np.testing.assert_allclose(own.heading, comp.heading, atol=2e-3)
+
+
 def test_the_condensed_qp_is_the_stated_cost():
     """½xᵀHx + fᵀx equals the objective (sum of squares on the signals) up to its constant."""
     from solvers import KinematicSmoother

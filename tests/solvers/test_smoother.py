@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from solvers import ComfortBounds, InitialState, KinematicSmoother, SmootherConfig, comfort_metrics, within_comfort
-from solvers.comfort import comfort_violations
+from solvers.comfort import comfort_series, comfort_violations
 from solvers.config import OsqpSettings
 from solvers.qp import OsqpWorkspace
 from solvers.trajectory import dense_reference
@@ -173,6 +173,43 @@ def test_the_comfort_check_includes_the_history():
     assert res.comfort_ok
 
 
+SHARP_TURN = np.array([[3.15, -0.96, -0.63], [5.01, -4.33, -1.18], [7.09, -7.68, -1.08], [9.11, -11.94, -1.04],
+                       [12.04, -15.66, -1.0], [14.14, -19.34, -0.97], [16.59, -22.67, -0.94], [20.09, -26.2, -0.9]])
+"""A recorded right turn that starts at t0 (DEU_Muc-21_2, 7.3 m/s) with 0.3 m of noise: the first
+pass's linearisation is far off, so it takes passes about the improving solutions to meet HC."""
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_sharp_turn_from_t0_comes_out_comfortable(backend):
+    ego = InitialState(7.33, 0.10)
+    res = KinematicSmoother(SmootherConfig(backend=backend)).smooth(SHARP_TURN, ego)
+    check_initial_state(res, ego)
+    assert res.passes > 1
+    assert within_comfort(comfort_metrics(res.dense_xyh[:, :2], res.dense_xyh[:, 2], DT))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_history_out_of_bounds_on_its_own_still_gets_a_comfortable_future(backend):
+    """The recorded past leaves the bounds (a 0.4 m sideways step 1.2 s before t0), so HC fails
+    whatever follows; the passes still bring every sample at or after t0 inside the bounds."""
+    speed = 7.33
+    t = -np.arange(15, 0, -1) * DT
+    history = np.column_stack([speed * t, np.zeros(15), np.zeros(15)])
+    history[:3, 1] = 0.4
+    res = KinematicSmoother(SmootherConfig(backend=backend)).smooth(SHARP_TURN, InitialState(speed, 0.1, 0.0,
+                                                                                           history))
+    assert res.success and not res.comfort_ok
+    full = np.vstack([history, res.dense_xyh])
+    series = comfort_series(full[:, :2], np.unwrap(full[:, 2]), DT)
+    bounds = ComfortBounds()
+    assert np.abs(series["jerk_mps3"][:15]).max() > bounds.jerk_mps3  # the past alone fails
+    future = {name: values[15:] for name, values in series.items()}
+    assert bounds.lon_accel_min_mps2 < future["lon_accel_mps2"].min()
+    assert future["lon_accel_mps2"].max() < bounds.lon_accel_max_mps2
+    for name in ("lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3", "yaw_rate_radps", "yaw_accel_radps2"):
+        assert np.abs(future[name]).max() < getattr(bounds, name), name
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_warm_start_across_calls_cuts_iterations(backend, noisy_futures):
     """A second, similar problem (0.02 m more noise) solved warm needs fewer iterations."""
@@ -206,7 +243,7 @@ def test_real_noisy_futures_come_out_comfortable_and_never_raw(noisy_results):
         assert m == pytest.approx(res.comfort) and res.comfort_ok == within_comfort(m, bounds)
     for *_, res in feasible:
         ok += res.comfort_ok
-    assert ok >= 0.95 * len(feasible)
+    assert ok == len(feasible), f"{len(feasible) - ok} of {len(feasible)} requests inside the bounds at t0 fail HC"
 
 
 def test_noisy_inputs_were_uncomfortable_before(noisy_futures):
