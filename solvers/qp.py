@@ -222,6 +222,7 @@ class OsqpWorkspace:
             raise ValueError("P_upper: must hold only the upper triangle (use upper_triangle())")
         self._P_nnz, self._A_nnz = P_upper.nnz, A.nnz
         self.m, self.n = A.shape
+        self._l, self._u = np.asarray(l, float), np.asarray(u, float)
         self._solver = osqp.OSQP()
         self._solver.setup(P_upper, np.asarray(q, float), A, np.asarray(l, float), np.asarray(u, float),
                            **dict(settings))
@@ -229,7 +230,8 @@ class OsqpWorkspace:
         """Dual solution of the last successful solve."""
 
     def update(self, *, q=None, l=None, u=None, Px=None, Ax=None) -> None:
-        """New vectors and/or matrix values; wrong lengths raise (OSQP itself only prints)."""
+        """New vectors and/or matrix values; wrong lengths and l > u (or NaN) raise (OSQP itself only
+        prints and keeps solving the previous vectors)."""
         kwargs = {}
         for name, value, size in (("q", q, self.n), ("l", l, self.m), ("u", u, self.m),
                                   ("Px", Px, self._P_nnz), ("Ax", Ax, self._A_nnz)):
@@ -239,6 +241,15 @@ class OsqpWorkspace:
             if value.shape != (size,):
                 raise ValueError(f"{name}: expected length {size}, got {value.shape}")
             kwargs[name] = value
+        if "l" in kwargs or "u" in kwargs:
+            lower, upper = kwargs.get("l", self._l), kwargs.get("u", self._u)
+            with np.errstate(invalid="ignore"):
+                bad = ~(lower <= upper)
+            if bad.any():  # OSQP would print an error and keep solving the previous vectors
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"l, u: need l <= u (no NaN); row {i} has l={lower[i]}, u={upper[i]} "
+                                 f"({int(bad.sum())} such rows)")
+            self._l, self._u = lower, upper
         if kwargs:
             self._solver.update(**kwargs)
 

@@ -290,7 +290,7 @@ class KinematicSmoother:
         iterations, solve_time_s, passes = 0, 0.0, 0
         for passes in range(1, cfg.max_passes + 1):
             vectors = self._vectors(mode, lin, lower * scales, upper * scales)
-            if not _usable(*vectors[:3]):
+            if passes > 1 and not _usable(*vectors[:3]):  # the first pass is about the base: always sane
                 break
             sol = mode.backend.solve(*vectors[:3])
             iterations = -1 if min(iterations, sol.iterations) < 0 else iterations + sol.iterations

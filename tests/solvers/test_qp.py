@@ -109,6 +109,10 @@ def test_workspace_rejects_wrong_lengths_and_warm_start_cuts_iterations():
         ws.update(Px=np.ones(Pu.nnz + 1))
     with pytest.raises(ValueError, match="q"):
         ws.update(q=np.ones(4))
+    with pytest.raises(ValueError, match="row 1 has l=2.0"):  # OSQP alone prints and solves the old vectors
+        ws.update(l=np.array([b[0], 2.0]))
+    with pytest.raises(ValueError, match="no NaN"):
+        ws.update(u=np.full(len(b), np.nan))
     first = ws.solve()
     ws.update(q=q + 1e-3)
     ws.warm_start(x=first.x, y=ws.y)
