@@ -249,7 +249,7 @@ class OsqpWorkspace:
                 i = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"l, u: need l <= u (no NaN); row {i} has l={lower[i]}, u={upper[i]} "
                                  f"({int(bad.sum())} such rows)")
-            self._l, self._u = lower, upper
+            self._l, self._u = lower.copy(), upper.copy()
         if kwargs:
             self._solver.update(**kwargs)
 

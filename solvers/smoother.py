@@ -50,7 +50,8 @@ rotated there and the output back).
    picks that up. The heading ψ = θ + atan2(ḋ + θ̇ δs, W), W = hypot(v_lon, v_floor), is
    linearised in ḋ with slope 1/W_eff, ``W_eff = (W² + (ḋ + θ̇δs)²)/W`` (`heading_gain`),
    multiplied through so the yaw rows keep constant coefficients: W_eff enters their bounds.
-   The first pass linearises at the base (x_lin = 0), a later pass at the previous solution.
+   The first pass linearises at the base (x_lin = 0), a later pass at the previous solution (or
+   about it, in its own frame: step 5).
 
 4. *Compose* the output from the accelerations alone (integrated exactly, so the chain and the
    initial state hold to rounding whatever the solver's tolerance) and the frame.
