@@ -8,7 +8,8 @@ model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   torch_threads: 1          # process-wide intra-op threads for inference (null = torch's choice)
 proposals:
   include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
-  brake_decel_mps2: 3.0     # the always-present "brake in lane along the current heading" candidate
+  brake_decel_mps2: 3.0     # the always-present "brake in lane along the current heading" candidate, at least:
+  brake_max_decel_mps2: 8.0 #   an ego braking harder at t0 keeps its deceleration, up to this
 plausibility:               # implausible plans rank last, whatever their scores
   max_backward_m: 1.0       #   a pose this far behind the t0 position along the t0 heading
   max_heading_step_rad: 1.5 #   a heading change this large between poses 0.5 s apart (a flip)

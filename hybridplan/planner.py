@@ -59,7 +59,9 @@ class ProposalStage(StrictModel):
     include_pdm: bool = True
     """Rank the PDM-Closed proposals (route-following IDM × lateral offsets) beside the model's candidates."""
     brake_decel_mps2: float = Field(3.0, gt=0)
-    """Deceleration of the always-present "brake in lane along the current heading" candidate."""
+    """Deceleration of the always-present "brake in lane along the current heading" candidate, at least:
+    an ego already braking harder keeps its own deceleration, up to `brake_max_decel_mps2`."""
+    brake_max_decel_mps2: float = Field(8.0, gt=0)
 
 
 class PlausibilityStage(StrictModel):
@@ -279,7 +281,7 @@ class HybridPlanner:
                 t = time.perf_counter()
                 rule[k] = self._fallback_proposals(obs, fallbacks[k])
                 rule_ms[k] = (time.perf_counter() - t) * 1e3
-            extra = [np.concatenate([r[0], brake_in_lane_plan(obs, self.config.proposals.brake_decel_mps2)[None]])
+            extra = [np.concatenate([r[0], self._brake(obs)[None]])
                      for r, obs in zip(rule, observations)]
         t0 = time.perf_counter()
         model_pass, model_failure = None, None
@@ -387,11 +389,17 @@ class HybridPlanner:
                 fallbacks.append("model_output_not_finite")
             cands, source = rule or self._fallback_proposals(scene, fallbacks)
             anchors, labels, conf, n_model = cands, (source,) * len(cands), np.zeros(len(cands)), 0
-        brake = brake_in_lane_plan(scene, self.config.proposals.brake_decel_mps2)[None]
+        brake = self._brake(scene)[None]
         return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
                            anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), brake]),
                            labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source,
                            from_model=np.arange(len(labels) + 1) < n_model)
+
+    def _brake(self, scene: Scene) -> np.ndarray:
+        """The brake candidate: `brake_decel_mps2`, or the ego's own deceleration where it brakes harder."""
+        cfg = self.config.proposals
+        return brake_in_lane_plan(scene, min(max(cfg.brake_decel_mps2, -scene.ego.accel_mps2),
+                                             max(cfg.brake_decel_mps2, cfg.brake_max_decel_mps2)))
 
     def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set, with the rule forecasts: the rule half

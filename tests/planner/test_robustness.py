@@ -60,6 +60,18 @@ def test_brake_candidate_is_always_in_the_pool(planner):
     np.testing.assert_allclose(brake, brake_in_lane_plan(synthetic.straight_road(speed_mps=10.0), 3.0))
 
 
+@pytest.mark.parametrize("accel_mps2, decel_mps2", [(1.0, 3.0), (-2.0, 3.0), (-5.0, 5.0), (-12.0, 8.0)])
+def test_the_brake_candidate_brakes_at_least_as_hard_as_the_ego(rule_planner, accel_mps2, decel_mps2):
+    """3 m/s² at least; an ego already braking harder at t0 keeps its deceleration, up to 8 m/s²."""
+    scene = synthetic.straight_road(speed_mps=10.0)
+    accel = scene.ego.history_accel_mps2.copy()
+    accel[-1] = accel_mps2
+    scene = replace(scene, ego=replace(scene.ego, history_accel_mps2=accel))
+    result = rule_planner.plan(scene)
+    assert result.anchor_source[-1] == "brake"
+    np.testing.assert_allclose(result.candidates_xyh[-1], brake_in_lane_plan(scene, decel_mps2))
+
+
 @pytest.mark.parametrize("which", ["rule_planner", "planner"])
 def test_a_reversing_plan_never_wins(which, request):
     """The issue's scene: the map shifted 3 m so the ego stands in the lane that runs against it. The
