@@ -63,6 +63,13 @@ class ProposalStage(StrictModel):
     an ego already braking harder keeps its own deceleration, up to `brake_max_decel_mps2`."""
     brake_max_decel_mps2: float = Field(8.0, gt=0)
 
+    @model_validator(mode="after")
+    def _brake_range(self):
+        if self.brake_max_decel_mps2 < self.brake_decel_mps2:
+            raise ValueError(f"proposals.brake_max_decel_mps2: must be >= brake_decel_mps2 "
+                             f"({self.brake_decel_mps2}), got {self.brake_max_decel_mps2}")
+        return self
+
 
 class PlausibilityStage(StrictModel):
     """What makes a plan implausible (it then ranks last whatever its scores)."""
@@ -398,8 +405,8 @@ class HybridPlanner:
     def _brake(self, scene: Scene) -> np.ndarray:
         """The brake candidate: `brake_decel_mps2`, or the ego's own deceleration where it brakes harder."""
         cfg = self.config.proposals
-        return brake_in_lane_plan(scene, min(max(cfg.brake_decel_mps2, -scene.ego.accel_mps2),
-                                             max(cfg.brake_decel_mps2, cfg.brake_max_decel_mps2)))
+        decel = min(max(cfg.brake_decel_mps2, -scene.ego.accel_mps2), cfg.brake_max_decel_mps2)
+        return brake_in_lane_plan(scene, decel)
 
     def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set, with the rule forecasts: the rule half

@@ -111,6 +111,7 @@ def test_only_implausible_proposals_leave_the_brake_candidate(scorer, monkeypatc
     ("ranking.gates=[XX]", "ranking.gates"), ("ranking.gates=[nc]", "ranking.gates"),
     ("ranking.gates=[NC,NC]", "ranking.gates"), ("ranking.EP=.inf", "ranking.EP"), ("ranking.TTC=1e400", "ranking.TTC"),
     ("ranking.confidence=.nan", "ranking.confidence"), ("plausibility.max_backward_m=0", "plausibility.max_backward_m"),
+    ("proposals.brake_max_decel_mps2=2.0", "proposals.brake_max_decel_mps2"),
 ])
 def test_ranking_configs_that_would_fool_plan_are_rejected(override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
