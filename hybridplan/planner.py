@@ -31,6 +31,7 @@ from pydantic import Field, field_validator, model_validator
 from hybridplan import metrics
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
 from hybridplan.scene import FUTURE_TIMES_S, Scene, wrap_angle
+from hybridplan.scoring.forecast import along_track
 
 GATES = tuple(m.name for m in metrics.GATES)
 WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
@@ -572,9 +573,8 @@ def constant_velocity_plan(scene: Scene) -> np.ndarray:
 
 def brake_in_lane_plan(scene: Scene, decel_mps2: float) -> np.ndarray:
     """Brake at `decel_mps2` to a stop along the t0 heading: (8, 3) poses (always plausible)."""
-    v0 = max(0.0, scene.ego.speed_mps)
-    t = np.minimum(FUTURE_TIMES_S, v0 / decel_mps2)
-    return _along_t0_heading(scene, v0 * t - 0.5 * decel_mps2 * t * t)
+    dist, _ = along_track(np.array([max(0.0, scene.ego.speed_mps)]), np.array([-decel_mps2]), np.inf, FUTURE_TIMES_S)
+    return _along_t0_heading(scene, dist[0])
 
 
 def plausible_plans(plans_xyh: np.ndarray, scene: Scene, cfg: PlausibilityStage) -> np.ndarray:
