@@ -75,15 +75,15 @@ def load_state(path: str | Path, module: torch.nn.Module, state_dict: dict) -> N
 
 def export_run(run_dir: str | Path, out_checkpoint: str | Path) -> Path:
     """Copy a training run's best checkpoint (`best.pt`, else the last) without optimizer state to
-    `out_checkpoint`, with its CSV logs beside it as `<stem>_train_log.csv` (and `<stem>_own_mode_log.csv`
-after an own-mode stage); returns the written path."""
+    `out_checkpoint`, with its CSV logs beside it as `<stem>_train_log.csv` (and `<stem>_forecast_log.csv`,
+`<stem>_own_mode_log.csv` after those stages); returns the written path."""
     run_dir, out_checkpoint = Path(run_dir), Path(out_checkpoint)
     source = run_dir / "best.pt" if (run_dir / "best.pt").is_file() else run_dir / "checkpoint.pt"
     ck = torch.load(source, map_location="cpu", weights_only=True)
     ck.pop("optimizer", None)
     out_checkpoint.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ck, out_checkpoint)
-    logs = ["train_log"] + (["own_mode_log"] if (run_dir / "own_mode_log.csv").is_file() else [])
+    logs = ["train_log"] + [log for log in ("forecast_log", "own_mode_log") if (run_dir / f"{log}.csv").is_file()]
     for log in logs:
         shutil.copyfile(run_dir / f"{log}.csv", out_checkpoint.with_name(f"{out_checkpoint.stem}_{log}.csv"))
     return out_checkpoint

@@ -130,6 +130,14 @@ class ForecastConfig(StrictModel):
     layers: int = Field(1, ge=1, le=4)
     median_weight: float = Field(1.0, ge=0)
     """Weight of a plain L1 on mode 0, which makes it the single best forecast (the conditional median)."""
+    base: Literal["constant_velocity", "lane_following"] = "constant_velocity"
+    """What each mode's residual is added to: constant velocity along the agent's heading, or the
+    scorer's lane-following rule forecast of that agent (`FeatureExtractor.rule_forecasts`), so the
+    head learns only where agents leave the rule (queues that stop, turns, lane changes)."""
+    head_epochs: int = Field(0, ge=0)
+    """Forecast-head stage after the main epochs: the head alone, re-initialised, on frozen tokens
+    (the epoch with the lowest val minADE is kept); 0 skips it."""
+    head_lr: float = Field(1e-3, gt=0)
 
 
 class SubScoreConfig(StrictModel):

@@ -16,7 +16,7 @@ from PIL import Image, ImageDraw
 
 from hybridplan.geometry import box_corners
 from hybridplan.model.config import FeatureConfig
-from hybridplan.scene import AgentType, Command, LightState, PolylineType, Scene
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, AgentType, Command, LightState, PolylineType, Scene
 
 RASTER_CHANNELS = ("drivable", "centerline", "lane_boundary", "road_edge", "stop_line_light", "agent_box",
                    "agent_speed", "ego_history")
@@ -33,6 +33,9 @@ POSITION_SCALE_M = 32.0
 """Token positions are divided by this so that the raster area maps to about [-1, 1]."""
 POSE_STEPS = np.arange(5, 41, 5)
 """Indices of the 0.5 .. 4 s pose times in the 0.1 s agent futures."""
+RULE_KEY = "objects_rule_xy"
+"""Batch key of the object slots' lane-following forecasts at the pose times (B, max_objects, 8, 2): the
+base of the learned agent forecasts where `ForecastConfig.base` is "lane_following"."""
 
 
 @dataclass(frozen=True)
@@ -189,11 +192,28 @@ class FeatureExtractor:
     def __init__(self, config: FeatureConfig):
         self.config = config
         self.rasterizer = Rasterizer(config)
+        self._rule = None
 
     def object_order(self, scene: Scene) -> np.ndarray:
         """Rows of `scene.agents` in the object slots: the nearest `max_objects`, nearest first."""
         a = scene.agents
         return np.argsort(np.linalg.norm(a.xy_m, axis=1), kind="stable")[: self.config.tokens.max_objects]
+
+    def rule_forecasts(self, scene: Scene) -> np.ndarray:
+        """(max_objects, AGENT_FUTURE_STEPS, 2) float32: the lane-following forecast of the agent in each object slot
+        at 0.1 s from t0 (ego frame; the scorer's rule, `scoring.forecast`, at its defaults, so the
+        model's input does not move with the scoring config), zeros in empty slots. It reads only
+        the observation: boxes, velocities and histories at t0 and the map."""
+        from hybridplan.scoring.forecast import LaneFollowingForecaster
+
+        if self._rule is None:
+            self._rule = LaneFollowingForecaster()
+        out = np.zeros((self.config.tokens.max_objects, AGENT_FUTURE_STEPS, 2), np.float32)
+        if len(scene.agents):
+            order = self.object_order(scene)
+            tracks = self._rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map)
+            out[:len(order)] = tracks.xy_m[order]
+        return out
 
     def objects(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         t = self.config.tokens
@@ -315,7 +335,7 @@ def mirror_batch(batch: dict[str, torch.Tensor], flip: torch.Tensor) -> dict[str
     if "agent_boxes" in batch:
         s = torch.tensor([1.0, -1.0, -1.0, 1.0], device=flip.device)
         out["agent_boxes"] = torch.where(rows(batch["agent_boxes"]), batch["agent_boxes"] * s, batch["agent_boxes"])
-    for key in ("cand_xy", "own_xy"):  # scored candidates: the sub-score targets, the model's own modes
+    for key in ("cand_xy", "own_xy", RULE_KEY):  # scored candidates (sub-score targets, own modes), rule forecasts
         if key in batch:
             out[key] = torch.where(rows(batch[key]), batch[key] * yflip, batch[key])
     return out

@@ -17,7 +17,7 @@ from torch import nn
 
 from hybridplan.model.basis import TrajectoryBasis
 from hybridplan.model.encoders import mlp
-from hybridplan.model.features import POSITION_SCALE_M
+from hybridplan.model.features import POSITION_SCALE_M, RULE_KEY
 from hybridplan.metrics import GATES, WEIGHTED, Metric
 from hybridplan.model.layers import CrossAttention, FeedForward, sine_embed
 from hybridplan.scene import AgentType
@@ -100,19 +100,29 @@ class Forecast:
 
 
 class ForecastHead(nn.Module):
-    """K modes of residual coefficients (agent frame) and their logits per object token."""
+    """K modes of residual coefficients (agent frame) and their logits per object token, added to a
+    base: constant velocity along the agent's heading, or (`base="lane_following"`) the rule's
+    lane-following forecast of the agent, given at the pose times in the ego frame."""
 
-    def __init__(self, d: int, modes: int):
+    def __init__(self, d: int, modes: int, base: str = "constant_velocity"):
         super().__init__()
         self.modes = modes
+        self.base = base
         self.coeffs = mlp([d, d, modes * 8])
         self.logit = mlp([d, d, modes])
 
-    def forward(self, tokens: torch.Tensor, objects: torch.Tensor, basis: TrajectoryBasis, scale: torch.Tensor):
+    def forward(self, tokens: torch.Tensor, objects: torch.Tensor, basis: TrajectoryBasis, scale: torch.Tensor,
+                rule_xy: torch.Tensor | None = None):
         b, n, _ = tokens.shape
         coeffs_n = self.coeffs(tokens).view(b, n, self.modes, 4, 2)
         agents = AgentState.from_objects(objects)
-        local = basis.points(coeffs_n * scale, agents.speed_mps[..., None])       # (B, N, K, 8, 2)
+        if self.base == "lane_following":
+            if rule_xy is None:
+                raise ValueError(f"{RULE_KEY}: a lane-following forecast base needs the rule forecasts in the batch")
+            residual = torch.einsum("kj,...jd->...kd", basis.q, coeffs_n * scale)
+            local = agents.to_agent(rule_xy[:, :n])[:, :, None] + residual            # (B, N, K, 8, 2)
+        else:
+            local = basis.points(coeffs_n * scale, agents.speed_mps[..., None])
         return Forecast(agents.to_ego(local), coeffs_n, self.logit(tokens), agents)
 
 

@@ -24,6 +24,7 @@ from hybridplan.model.config import ModelConfig
 from hybridplan.model.diffusion import DDIMScheduler
 from hybridplan.model.encoders import (CommandEncoder, EgoEncoder, MapEncoder, ObjectEncoder, RasterBEVEncoder,
                                        mlp)
+from hybridplan.model.features import RULE_KEY
 from hybridplan.model.heads import (POINT_SCALE_M, AgentInteraction, AgentState, Forecast, ForecastHead, SubScoreHead,
                                     forecast_loss, predicted_epdms, subscore_loss)
 from hybridplan.model.layers import CrossAttention, FeedForward, sine_embed, timestep_embed
@@ -167,7 +168,7 @@ class AnchDriveNet(nn.Module):
         """Added to the object, map and ego tokens where they are keys of one attention."""
         fc = config.forecast
         self.interaction = AgentInteraction(d, net.num_heads, net.ffn_mult, net.dropout, fc.layers)
-        self.forecaster = ForecastHead(d, fc.modes) if fc.enabled else None
+        self.forecaster = ForecastHead(d, fc.modes, fc.base) if fc.enabled else None
         self.heads = list(config.anchors.dynamic_heads)
         self.dynamic = (DynamicAnchorGenerator(self.heads, d, net.num_heads, net.ffn_mult, net.dropout)
                         if self.heads else None)
@@ -205,7 +206,8 @@ class AnchDriveNet(nn.Module):
         objects = self.interaction(objects, objects_pad, map_tokens, map_pad, bev_tokens)
         forecast = None
         if self.forecaster is not None:
-            forecast = self.forecaster(objects[:, 1:], batch["objects"], self.basis, self.norm.scale)
+            forecast = self.forecaster(objects[:, 1:], batch["objects"], self.basis, self.norm.scale,
+                                       batch.get(RULE_KEY))
         ego = self.ego(batch["ego"])
         cmd = self.command(batch["command"])
         speed = (batch["ego"][:, EGO_SPEED_INDEX] * 10.0).clamp(min=0.0)

@@ -15,7 +15,7 @@ from hybridplan.model.basis import COEFFS, POSE_TIMES_S, TrajectoryBasis, basis_
 from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_state
 from hybridplan.model.command import CommandProvider, SceneCommandProvider
 from hybridplan.model.config import ModelConfig, SelectionConfig
-from hybridplan.model.features import FeatureExtractor, collate
+from hybridplan.model.features import POSE_STEPS, RULE_KEY, FeatureExtractor, collate
 from hybridplan.model.heads import SUBSCORE_NAMES, AgentState, Forecast
 from hybridplan.model.network import AnchDriveNet, Context
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Scene
@@ -148,14 +148,27 @@ class AnchDrivePolicy:
         return TrajectoryBasis().poses(coeffs, torch.full((len(coeffs),), 10.0)).numpy().astype(np.float64)
 
     def _batch(self, scenes: list[Scene]) -> dict[str, torch.Tensor]:
-        feats = []
+        return self._inputs(scenes)[0]
+
+    def _inputs(self, scenes: list[Scene]) -> tuple[dict[str, torch.Tensor], np.ndarray | None]:
+        """The model inputs of `scenes`, and where the forecast head adds its modes to the
+        lane-following rule, the rule forecasts at 0.1 s (B, max_objects, 41, 2) (else None)."""
+        feats, rule = [], []
+        lane_base = self.net.forecaster is not None and self.net.forecaster.base == "lane_following"
         for scene in scenes:
             obs = scene.observation()
             cmd = self.command_provider.command(obs)
             if cmd != obs.command:
                 obs = replace(obs, command=cmd)
             feats.append(self.features(obs))
-        return {k: v.to(self.device) for k, v in collate(feats).items()}
+            if lane_base:
+                rule.append(self.features.rule_forecasts(obs))
+        batch = collate(feats)
+        dense = None
+        if lane_base:
+            dense = np.stack(rule)
+            batch[RULE_KEY] = torch.from_numpy(dense[:, :, POSE_STEPS])
+        return {k: v.to(self.device) for k, v in batch.items()}, dense
 
     def noise(self, scenes: list[Scene]) -> torch.Tensor:
         """(B, M, 4, 2) standard normal draws, one seeded generator per scene."""
@@ -174,12 +187,13 @@ class AnchDrivePolicy:
         `extra_xyh`: per scene, other candidates (E_i, 8, ≥2) known before the pass (e.g. rule-based
         proposals); their learned sub-scores come from the modes' head call (`Proposals.extra_subscores`)."""
         extra, counts = self._extra(scenes, extra_xyh)
-        out = self.net.sample(self._batch(scenes), self.denoising_steps, self.noise(scenes), self.inference_t, extra)
+        batch, rule = self._inputs(scenes)
+        out = self.net.sample(batch, self.denoising_steps, self.noise(scenes), self.inference_t, extra)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()
         sub = None if out.subscores is None else out.subscores.cpu().numpy()
         extra_sub = None if out.extra_subscores is None else out.extra_subscores.cpu().numpy()
-        forecasts = self._forecasts(out.context, scenes) if forecasts else [None] * len(scenes)
+        forecasts = self._forecasts(out.context, scenes, rule) if forecasts else [None] * len(scenes)
         src = self.net.anchor_sources
         proposals = [Proposals(poses[i].astype(np.float64), scores[i].astype(np.float64),
                                anchors[i].astype(np.float64), src, selection[i].astype(np.float64),
@@ -208,20 +222,29 @@ class AnchDrivePolicy:
     def propose(self, scene: Scene) -> Proposals:
         return self.propose_batch([scene])[0]
 
-    def _forecasts(self, ctx: Context, scenes: list[Scene]) -> list[AgentForecast | None]:
-        """The forecast head's modes at 0.1 s: positions from the basis at every step, headings
-        interpolated between the 8 pose headings (the analytic-velocity rule of `basis`)."""
+    def _forecasts(self, ctx: Context, scenes: list[Scene], rule: np.ndarray | None) -> list[AgentForecast | None]:
+        """The forecast head's modes at 0.1 s: positions from the basis at every step (added to constant
+        velocity, or to the rule forecasts `rule` (B, N, 41, 2) of a lane-following base), headings
+        interpolated between the 8 pose headings (the analytic-velocity rule of `basis`; the direction
+        of motion between poses for a lane-following base)."""
         fc: Forecast | None = ctx.forecast
         if fc is None:
             return [None] * len(scenes)
         agents: AgentState = fc.agents
         coeffs = self.net.norm.denormalise(fc.coeffs_n)                                 # (B, N, K, 4, 2)
         local = torch.einsum("tj,bnkjd->bnktd", self._dense_pos, coeffs)
-        local[..., 0] += agents.speed_mps[..., None, None] * self._dense_t
-        xy = agents.to_ego(local).cpu().numpy()
-        pose_heading = self.net.basis.poses(coeffs, agents.speed_mps[..., None])[..., 2]  # (B, N, K, 8)
-        pose_heading = (pose_heading + agents.heading_rad[..., None, None]).cpu().numpy()
-        h0 = np.broadcast_to(agents.heading_rad.cpu().numpy()[..., None, None], pose_heading.shape[:-1] + (1,))
+        h0 = agents.heading_rad.cpu().numpy()[..., None, None]
+        if rule is None:
+            local[..., 0] += agents.speed_mps[..., None, None] * self._dense_t
+            xy = agents.to_ego(local).cpu().numpy()
+            pose_heading = self.net.basis.poses(coeffs, agents.speed_mps[..., None])[..., 2]  # (B, N, K, 8)
+            pose_heading = (pose_heading + agents.heading_rad[..., None, None]).cpu().numpy()
+        else:
+            n, origin = local.shape[1], agents.xy_m.cpu().numpy()[:, :, None]             # (B, N, 1, 2)
+            xy = agents.to_ego(local).cpu().numpy() - origin[..., None, :] + rule[:, :n, None]
+            pose_heading = _motion_heading(xy[..., POSE_STEPS, :], np.broadcast_to(origin, xy.shape[:3] + (2,)),
+                                           np.broadcast_to(h0[..., 0], xy.shape[:3]))
+        h0 = np.broadcast_to(h0, pose_heading.shape[:-1] + (1,))
         knots = np.unwrap(np.concatenate([h0, pose_heading], axis=-1), axis=-1)
         t_knots = np.concatenate([[0.0], POSE_TIMES_S])
         heading = _interp_last_axis(self._dense_t.numpy(), t_knots, knots)
@@ -271,6 +294,22 @@ def _select(ctx: Context, index: int) -> Context:
 def _named(probs: np.ndarray) -> dict[str, np.ndarray]:
     """(K, 8) sub-score probabilities → {name: (K,)} in `SUBSCORE_NAMES` order."""
     return {n: probs[:, j].astype(np.float64) for j, n in enumerate(SUBSCORE_NAMES)}
+
+
+def _motion_heading(xy: np.ndarray, start_xy: np.ndarray, h0: np.ndarray, min_step_m: float = 0.25) -> np.ndarray:
+    """Headings (..., 8) at the poses (..., 8, 2): the direction of the step that ends at each pose
+    (the first from `start_xy` (..., 2)), held (from `h0` (...)) where the step is shorter than
+    `min_step_m` (0.5 m/s over 0.5 s) or points backwards, as the basis holds a stopping plan's heading."""
+    out = np.empty(xy.shape[:-1])
+    last, prev = np.array(h0, dtype=np.float64), start_xy
+    for k in range(xy.shape[-2]):
+        step = xy[..., k, :] - prev
+        prev = xy[..., k, :]
+        forward = step[..., 0] * np.cos(last) + step[..., 1] * np.sin(last) > 0
+        moving = np.hypot(step[..., 0], step[..., 1]) >= min_step_m
+        last = np.where(moving & forward, np.arctan2(step[..., 1], step[..., 0]), last)
+        out[..., k] = last
+    return out
 
 
 def _interp_last_axis(t: np.ndarray, t_knots: np.ndarray, values: np.ndarray) -> np.ndarray:

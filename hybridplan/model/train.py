@@ -31,7 +31,7 @@ from hybridplan.data.commonroad import DataError
 from hybridplan.model.anchors import coefficient_scale, kmeans_static_anchors
 from hybridplan.model.checkpoint import CheckpointError, load_checkpoint, load_state, save_checkpoint
 from hybridplan.model.config import FeatureConfig, ModelConfig
-from hybridplan.model.features import FEATURE_KEYS, TARGET_KEYS, FeatureExtractor, mirror_batch
+from hybridplan.model.features import FEATURE_KEYS, POSE_STEPS, RULE_KEY, TARGET_KEYS, FeatureExtractor, mirror_batch
 from hybridplan.model.metrics import constant_velocity_plan, forecast_metrics, jerk_proxy, plan_metrics
 from hybridplan.model.network import EGO_SPEED_INDEX, AnchDriveNet, draw_candidates
 from hybridplan.model.targets import (build_own_mode_targets, build_subscore_targets, own_target_cache_path,
@@ -64,6 +64,20 @@ def _extract(rows: list[SampleRow]) -> dict[str, np.ndarray]:
     out = {k: np.stack([getattr(f, k) for f in feats]) for k in FEATURE_KEYS}
     out.update({k: np.stack([getattr(t, k) for t in targets]) for k in TARGET_KEYS})
     return out
+
+
+def _extract_rule(rows: list[SampleRow]) -> dict[str, np.ndarray]:
+    cache, fx = _worker["cache"], _worker["fx"]
+    return {RULE_KEY: np.stack([fx.rule_forecasts(cache.scene(row).observation())[:, POSE_STEPS] for row in rows])}
+
+
+def rule_forecasts(cache: SceneCache, rows: list[SampleRow], config: FeatureConfig, features_dir: Path, split: str,
+                   workers: int, progress: bool = True) -> dict[str, torch.Tensor]:
+    """The object slots' lane-following forecasts at the pose times (`RULE_KEY`) of `rows`, built once
+    (in parallel) into a tensor file beside the features and reused."""
+    path = feature_cache_path(features_dir, f"rule-{split}", rows, config)
+    return cached_tensors(path, rows, 128, _extract_rule, _init_worker, (str(cache.root), to_dict(config)), workers,
+                          progress, f"{split} rule forecasts")
 
 
 def feature_cache_path(features_dir: Path, split: str, rows: list[SampleRow], config: FeatureConfig) -> Path:
@@ -266,6 +280,11 @@ def _prepare_data(args, cfg: ModelConfig, d: _Dist, progress: bool):
     d.barrier()
     if not d.main:
         data["train"] = torch.load(paths["train"], weights_only=True)
+    if cfg.forecast.enabled and cfg.forecast.base == "lane_following":
+        for split, rows in (("train", train_rows), ("val", val_rows)):
+            if split in data:
+                data[split].update(rule_forecasts(cache, rows, cfg.features, features_dir, split, tc.feature_workers,
+                                                  progress))
     return cache, features_dir, train_rows, val_rows, data
 
 
@@ -370,9 +389,97 @@ def _run(args: argparse.Namespace) -> int:
         if stop:
             break
     d.close()
+    if d.main and cfg.forecast.enabled and cfg.forecast.head_epochs > 0:
+        _forecast_stage(args, cfg, net, data, progress)
     if d.main and cfg.subscores.enabled and cfg.subscores.own_mode_epochs > 0:
         _own_mode_stage(args, cfg, net, data, cache, features_dir, {"train": train_rows, "val": val_rows}, progress)
     return 0
+
+
+def _forecast_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, progress: bool) -> None:
+    """Head-only training of the agent forecasts (`ForecastConfig.head_epochs`): the best weights so far
+    encode every scene with the rest of the model frozen, the forecast head is re-initialised (seeded)
+    and trains alone on the forecast loss (AdamW, `head_lr` with cosine decay to 0 over the stage,
+    mirroring as in the main epochs); the epoch with the lowest val forecast loss replaces `best.pt`
+    (the sub-score head, which reads the forecasts, is retrained after it by the own-mode stage).
+    Log: `forecast_log.csv`."""
+    from hybridplan.model.heads import forecast_loss
+
+    out, fc, tc = Path(args.out), cfg.forecast, cfg.train
+    best_path = out / "best.pt"
+    source = best_path if best_path.is_file() else Path(args.resume) if args.resume else None  # after --resume alone
+    old = torch.load(source, map_location="cpu", weights_only=True) if source is not None else {}
+    if old:
+        load_state(source, net, old["state_dict"])
+    net = net.cpu()
+    head = net.forecaster
+    torch.manual_seed(tc.seed * 7919 + 2)
+    for module in head.modules():
+        if isinstance(module, torch.nn.Linear):
+            module.reset_parameters()
+
+    def loss_of(batch) -> torch.Tensor:
+        with torch.no_grad():
+            tokens = net.encode(batch).objects[:, 1:]
+        forecast = head(tokens, batch["objects"], net.basis, net.norm.scale, batch.get(RULE_KEY))
+        return forecast_loss(forecast, batch["agent_boxes"], batch["objects_mask"], fc.median_weight)
+
+    @torch.no_grad()
+    def val_loss() -> float:
+        net.eval()
+        n, total = len(data["val"]["command"]), 0.0
+        for i in range(0, n, 256):
+            batch = {k: v[i:i + 256] for k, v in data["val"].items()}
+            total += float(loss_of(batch)) * len(batch["command"])
+        return total / n
+
+    for p in net.parameters():
+        p.requires_grad_(False)
+    for p in head.parameters():
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(head.parameters(), lr=fc.head_lr, weight_decay=tc.weight_decay)
+    log_path = out / "forecast_log.csv"
+    out.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "w", newline="") as fh:
+        csv.writer(fh).writerow(["epoch", "train_forecast", "val_forecast", "epoch_s"])
+    best, best_state = math.inf, None
+    dataset = BatchDataset(data["train"])
+    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + 2)
+    per_epoch = len(epoch_batches(len(dataset), tc.batch_size, tc.seed + 2, 0, 0, 1))
+    step = 0
+    for epoch in range(fc.head_epochs):
+        t = time.perf_counter()
+        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed + 2, epoch, 0, 1)
+        net.eval()
+        head.train()
+        total = 0.0
+        for idx in tqdm(batches, desc=f"forecast epoch {epoch + 1}/{fc.head_epochs}", disable=not progress,
+                        mininterval=10):
+            batch = mirror_batch(dataset[idx], torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob)
+            loss = loss_of(batch)
+            for group in opt.param_groups:
+                group["lr"] = fc.head_lr * lr_factor(step, 0, per_epoch * fc.head_epochs)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(head.parameters(), tc.grad_clip)
+            opt.step()
+            step += 1
+            total += float(loss.detach())
+        v = val_loss()
+        with open(log_path, "a", newline="") as fh:
+            csv.writer(fh).writerow([epoch + 1, f"{total / len(batches):.6g}", f"{v:.6g}",
+                                     f"{time.perf_counter() - t:.1f}"])
+        print(f"forecast epoch {epoch + 1}: train {total / len(batches):.4f} val {v:.4f}", flush=True)
+        if v < best:
+            best, best_state = v, {k: w.clone() for k, w in net.state_dict().items()}
+    for p in net.parameters():
+        p.requires_grad_(True)
+    net.load_state_dict(best_state)
+    metrics = evaluate(net, data["val"], torch.device("cpu"), cfg.diffusion.denoising_steps, tc.seed)
+    extra = {k: v for k, v in old.items() if k not in ("format", "format_version", "kind", "config_json", "state_dict",
+                                                        "optimizer")}
+    extra.update(val_metrics=metrics, forecast_val_loss=best)
+    save_checkpoint(best_path, "anchdrive", to_dict(cfg), net.state_dict(), **extra)
 
 
 def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, features_dir: Path, rows_by_split,

@@ -337,3 +337,50 @@ def test_mirroring_flips_scored_candidates_of_flipped_rows_only(scenes):
     for key in ("cand_xy", "own_xy"):
         assert torch.equal(out[key][0], batch[key][0] * torch.tensor([1.0, -1.0]))
         assert torch.equal(out[key][1], batch[key][1])
+
+
+def _lane_policy(cfg):
+    policy = AnchDrivePolicy.from_config(cfg)
+    last = policy.net.forecaster.coeffs[-1]
+    torch.nn.init.zeros_(last.weight)
+    torch.nn.init.zeros_(last.bias)
+    return policy
+
+
+def test_lane_following_base_with_zero_residual_is_the_rule_forecast(scenes):
+    """A forecast head whose residual is zero returns the scorer's lane-following forecast of each slot,
+    at the pose times and at every 0.1 s step, with headings along the motion."""
+    from hybridplan.scoring.forecast import LaneFollowingForecaster
+
+    cfg = _tiny(**{"forecast.base": "lane_following"})
+    policy = _lane_policy(cfg)
+    scene = max(scenes, key=lambda s: len(s.agents)).observation()
+    fc = policy.propose(scene).forecast
+    rule = LaneFollowingForecaster().forecast(scene.agents, 41, 0.1, map_data=scene.map)
+    rows = fc.agent_rows
+    for k in range(cfg.forecast.modes):
+        np.testing.assert_allclose(fc.xy_m[:, k], rule.xy_m[rows], atol=1e-3)
+    moving = np.linalg.norm(scene.agents.velocity_mps[rows], axis=1) > 2.0
+    assert moving.any()
+    step = rule.xy_m[rows][moving][:, 5] - rule.xy_m[rows][moving][:, 0]
+    turn = fc.heading_rad[moving, 0, 5] - np.arctan2(step[:, 1], step[:, 0])
+    np.testing.assert_allclose(np.angle(np.exp(1j * turn)), 0.0, atol=1e-4), "heading along the first 0.5 s"
+    np.testing.assert_allclose(fc.heading_rad[:, :, 0] - scene.agents.heading_rad[rows][:, None], 0.0, atol=1e-5)
+
+
+def test_lane_following_base_needs_the_rule_forecasts(scenes):
+    cfg = _tiny(**{"forecast.base": "lane_following"})
+    net = _net(cfg, scenes).eval()
+    with pytest.raises(ValueError, match="objects_rule_xy"):
+        net.encode(_batch(cfg, scenes, 1))
+
+
+def test_mirroring_flips_the_rule_forecasts():
+    from hybridplan.model.features import OBJECT_DIM, RULE_KEY
+
+    xy = torch.tensor([[[[1.0, 2.0]] * 8], [[[3.0, -4.0]] * 8]])                    # (2, 1, 8, 2)
+    batch = {RULE_KEY: xy, "raster": torch.zeros(2, 1, 4, 4, dtype=torch.uint8), "ego": torch.zeros(2, 22),
+             "command": torch.zeros(2, dtype=torch.long), "objects": torch.zeros(2, 1, OBJECT_DIM),
+             "map_points": torch.zeros(2, 1, 2, 2), "map_type": torch.zeros(2, 1, dtype=torch.long)}
+    out = mirror_batch(batch, torch.tensor([True, False]))
+    assert torch.equal(out[RULE_KEY][0], xy[0] * torch.tensor([1.0, -1.0])) and torch.equal(out[RULE_KEY][1], xy[1])

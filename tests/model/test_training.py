@@ -77,6 +77,37 @@ def test_own_mode_stage_trains_the_head_alone_on_scored_own_modes(tiny_cache, tm
     np.testing.assert_allclose(own["own_scores"][0].numpy(), expected, atol=1e-6)
 
 
+def test_forecast_stage_trains_the_forecast_head_alone_about_the_rule(tiny_cache, tmp_path, scenes):
+    """With a lane-following base the rule forecasts are cached beside the features (the extractor's
+    own output at the pose times), and the forecast stage changes the forecast head alone and keeps
+    the epoch with the lowest val forecast loss."""
+    from hybridplan.model.features import POSE_STEPS, RULE_KEY, FeatureExtractor
+    from hybridplan.config import load_config
+    from hybridplan.model.config import ModelConfig
+
+    out = tmp_path / "run"
+    over = ["forecast.base=lane_following", "forecast.head_epochs=2", "forecast.head_lr=3e-3"]
+    args = ["--config", str(TINY_CONFIG), "--data", str(tiny_cache), "--out", str(out), "--no-progress",
+            "--epochs", "1", *over]
+    assert train_mod.main(args) == 0
+    with open(out / "forecast_log.csv") as fh:
+        log = list(csv.DictReader(fh))
+    assert [r["epoch"] for r in log] == ["1", "2"]
+    before = torch.load(out / "checkpoint.pt", weights_only=True)["state_dict"]
+    best = torch.load(out / "best.pt", weights_only=True)
+    changed = {k for k in before if not torch.equal(before[k], best["state_dict"][k])}
+    assert changed and all(k.startswith("forecaster.") for k in changed)
+    assert best["forecast_val_loss"] == pytest.approx(min(float(r["val_forecast"]) for r in log), rel=1e-5)
+
+    rule = torch.load(next((out / "features").glob("rule-train-*.pt")), weights_only=True)[RULE_KEY]
+    cache = SceneCache(tiny_cache)
+    fx = FeatureExtractor(load_config(ModelConfig, TINY_CONFIG, over).features)
+    scene = cache.scene(cache.split("train")[0]).observation()
+    np.testing.assert_allclose(rule[0].numpy(), fx.rule_forecasts(scene)[:, POSE_STEPS])
+    props = AnchDrivePolicy.from_checkpoint(out / "best.pt").propose(scenes[0].observation())
+    assert props.forecast is not None and np.all(np.isfinite(props.forecast.xy_m))
+
+
 def test_early_stopping_keeps_the_best(tiny_cache, tmp_path):
     """With patience 1 and a learning rate that wrecks the model after the first epoch, training stops
     early and best.pt holds the first epoch."""
