@@ -273,18 +273,19 @@ def _prepare_data(args, cfg: ModelConfig, d: _Dist, progress: bool):
     paths = {split: feature_cache_path(features_dir, split, rows, cfg.features)
              for split, rows in (("train", train_rows), ("val", val_rows))}
     data = {}
+    rule = cfg.forecast.enabled and cfg.forecast.base == "lane_following"
     if d.main:
         for split, rows in (("train", train_rows), ("val", val_rows)):
             data[split] = build_features(cache, rows, cfg.features, paths[split], tc.feature_workers, progress,
                                          f"{split} features")
+            if rule:
+                data[split].update(rule_forecasts(cache, rows, cfg.features, features_dir, split, tc.feature_workers,
+                                                  progress))
     d.barrier()
     if not d.main:
         data["train"] = torch.load(paths["train"], weights_only=True)
-    if cfg.forecast.enabled and cfg.forecast.base == "lane_following":
-        for split, rows in (("train", train_rows), ("val", val_rows)):
-            if split in data:
-                data[split].update(rule_forecasts(cache, rows, cfg.features, features_dir, split, tc.feature_workers,
-                                                  progress))
+        if rule:
+            data["train"].update(rule_forecasts(cache, train_rows, cfg.features, features_dir, "train", 1, False))
     return cache, features_dir, train_rows, val_rows, data
 
 

@@ -149,7 +149,8 @@ def test_ddp_two_processes_gloo(tiny_cache, tmp_path):
     env = dict(os.environ, CUDA_VISIBLE_DEVICES="", OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            "-m", "hybridplan.model.train", "--config", str(TINY_CONFIG), "--data", str(tiny_cache),
-           "--out", str(out), "--no-progress", "--epochs", "1", "train.batch_size=4"]
+           "--out", str(out), "--no-progress", "--epochs", "1", "train.batch_size=4",
+           "forecast.base=lane_following"]  # rank 0 builds the rule forecasts, the other rank loads them
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "world 2" in proc.stdout
