@@ -92,7 +92,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     it = iter(range(10 ** 9))
     feat_ms = _ms(lambda: policy.features(scenes[next(it) % 64]), args.repeats * 4)
-    batch1 = collate([policy.features(scenes[0])])
+    rule_ms = _ms(lambda: policy.features.rule_forecasts(scenes[next(it) % 64]), args.repeats * 4)
+    batch1 = policy._batch(scenes[:1])
     rows = []
     default_steps = policy.denoising_steps
     with torch.inference_mode():
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
             _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra]))],
             args.repeats)
         torch.set_num_threads(args.threads)
-        batch64 = collate([policy.features(s) for s in scenes])
+        batch64 = policy._batch(scenes)
         noise64 = policy.noise(scenes)
         net64 = _ms(lambda: policy.net.sample(batch64, default_steps, noise64), max(5, args.repeats // 5), warmup=2)
         total64 = _ms(lambda: policy.propose_batch(scenes), max(5, args.repeats // 5), warmup=2)
@@ -121,7 +122,8 @@ def main(argv=None) -> int:
     val = _val_figures(policy, args.data, args.val_samples) if args.data else {}
 
     print(f"AnchDrive inference on CPU ({source}; {params} parameters; torch {torch.__version__})")
-    print(f"feature extraction (raster + tokens), 1 thread: {feat_ms:.2f} ms per scene")
+    print(f"feature extraction (raster + tokens), 1 thread: {feat_ms:.2f} ms per scene; the agents' "
+          f"lane-following rule forecasts (the forecast head's base): {rule_ms:.2f} ms per scene")
     print(f"{'steps':>5} | {'network ms (b1)':>15} | {'propose ms incl. features (b1)':>30}")
     for steps, net_ms, total_ms in rows:
         print(f"{steps:>5} | {net_ms:>15.2f} | {total_ms:>30.2f}")
@@ -145,6 +147,7 @@ def main(argv=None) -> int:
                       "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),
+                      "ms_rule_forecasts": round(rule_ms, 3),
                       "ms_batch1_by_steps": {str(s): round(t, 3) for s, _, t in rows},
                       "peak_rss_mb": round(peak_mb, 1), "checkpoint": source,
                       "inference_t": policy.inference_t, "inference_noise_m_by_t": noise_m,
@@ -165,7 +168,8 @@ def _val_figures(policy: AnchDrivePolicy, data: str, n: int) -> dict:
     rows = rows[:: max(1, len(rows) // n)][:n]
     scenes = [cache.scene(r) for r in rows]
     fx = policy.features
-    batch = collate([fx(s.observation()) for s in scenes], [fx.targets(s) for s in scenes])
+    batch = {**collate([fx(s.observation()) for s in scenes], [fx.targets(s) for s in scenes]),
+             **policy._batch(scenes)}
     m = evaluate(policy.net, batch, policy.device, policy.denoising_steps, policy.seed)
     human = float(jerk_proxy(batch["future_xyh"][..., :2].float()))
     return {"jerk_proxy_top": round(m["jerk_proxy_top"], 3), "jerk_proxy_human": round(human, 3),
