@@ -434,53 +434,71 @@ def _forecast_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, progress: b
             total += float(loss_of(batch)) * len(batch["command"])
         return total / n
 
-    for p in net.parameters():
-        p.requires_grad_(False)
-    for p in head.parameters():
-        p.requires_grad_(True)
-    opt = torch.optim.AdamW(head.parameters(), lr=fc.head_lr, weight_decay=tc.weight_decay)
+    opt = _head_only(net, head, fc.head_lr, tc.weight_decay)
     log_path = out / "forecast_log.csv"
     out.mkdir(parents=True, exist_ok=True)
     with open(log_path, "w", newline="") as fh:
         csv.writer(fh).writerow(["epoch", "train_forecast", "val_forecast", "epoch_s"])
     best, best_state = math.inf, None
     dataset = BatchDataset(data["train"])
-    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + 2)
-    per_epoch = len(epoch_batches(len(dataset), tc.batch_size, tc.seed + 2, 0, 0, 1))
-    step = 0
-    for epoch in range(fc.head_epochs):
-        t = time.perf_counter()
-        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed + 2, epoch, 0, 1)
-        net.eval()
-        head.train()
-        total = 0.0
-        for idx in tqdm(batches, desc=f"forecast epoch {epoch + 1}/{fc.head_epochs}", disable=not progress,
-                        mininterval=10):
-            batch = mirror_batch(dataset[idx], torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob)
-            loss = loss_of(batch)
-            for group in opt.param_groups:
-                group["lr"] = fc.head_lr * lr_factor(step, 0, per_epoch * fc.head_epochs)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(head.parameters(), tc.grad_clip)
-            opt.step()
-            step += 1
-            total += float(loss.detach())
+    total_steps = len(epoch_batches(len(dataset), tc.batch_size, tc.seed + 2, 0, 0, 1)) * fc.head_epochs
+    for epoch, train, seconds in _head_epochs(net, head, opt, dataset, tc, fc.head_epochs, 2, "forecast", loss_of,
+                                              progress, lambda step: fc.head_lr * lr_factor(step, 0, total_steps)):
         v = val_loss()
         with open(log_path, "a", newline="") as fh:
-            csv.writer(fh).writerow([epoch + 1, f"{total / len(batches):.6g}", f"{v:.6g}",
-                                     f"{time.perf_counter() - t:.1f}"])
-        print(f"forecast epoch {epoch + 1}: train {total / len(batches):.4f} val {v:.4f}", flush=True)
+            csv.writer(fh).writerow([epoch, f"{train:.6g}", f"{v:.6g}", f"{seconds:.1f}"])
+        print(f"forecast epoch {epoch}: train {train:.4f} val {v:.4f}", flush=True)
         if v < best:
             best, best_state = v, {k: w.clone() for k, w in net.state_dict().items()}
     for p in net.parameters():
         p.requires_grad_(True)
     net.load_state_dict(best_state)
     metrics = evaluate(net, data["val"], torch.device("cpu"), cfg.diffusion.denoising_steps, tc.seed)
-    extra = {k: v for k, v in old.items() if k not in ("format", "format_version", "kind", "config_json", "state_dict",
-                                                        "optimizer")}
-    extra.update(val_metrics=metrics, forecast_val_loss=best)
-    save_checkpoint(best_path, "anchdrive", to_dict(cfg), net.state_dict(), **extra)
+    save_checkpoint(best_path, "anchdrive", to_dict(cfg), net.state_dict(),
+                    **{**_extras(old), "val_metrics": metrics, "forecast_val_loss": best})
+
+
+def _head_only(net: AnchDriveNet, head: torch.nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
+    """Freeze every parameter of `net` but `head`'s; AdamW on `head`."""
+    for p in net.parameters():
+        p.requires_grad_(False)
+    for p in head.parameters():
+        p.requires_grad_(True)
+    return torch.optim.AdamW(head.parameters(), lr=lr, weight_decay=weight_decay)
+
+
+def _head_epochs(net: AnchDriveNet, head: torch.nn.Module, opt: torch.optim.Optimizer, dataset: BatchDataset, tc,
+                 epochs: int, seed_offset: int, name: str, loss_of, progress: bool, lr_at=None):
+    """Epochs of head-only training (the rest of `net` in eval mode): seeded shuffles and mirroring,
+    `loss_of(batch)` per batch, clipped steps, the learning rate `lr_at(step)` where given. Yields
+    (epoch from 1, mean train loss, seconds) after each epoch."""
+    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + seed_offset)
+    step = 0
+    for epoch in range(epochs):
+        t = time.perf_counter()
+        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed + seed_offset, epoch, 0, 1)
+        net.eval()
+        head.train()
+        total = 0.0
+        for idx in tqdm(batches, desc=f"{name} epoch {epoch + 1}/{epochs}", disable=not progress, mininterval=10):
+            batch = mirror_batch(dataset[idx], torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob)
+            loss = loss_of(batch)
+            if lr_at is not None:
+                for group in opt.param_groups:
+                    group["lr"] = lr_at(step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(head.parameters(), tc.grad_clip)
+            opt.step()
+            step += 1
+            total += float(loss.detach())
+        yield epoch + 1, total / len(batches), time.perf_counter() - t
+
+
+def _extras(checkpoint: dict) -> dict:
+    """A loaded checkpoint's metadata (epoch, metrics, ...), without its format, config and weights."""
+    return {k: v for k, v in checkpoint.items()
+            if k not in ("format", "format_version", "kind", "config_json", "state_dict", "optimizer")}
 
 
 def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, features_dir: Path, rows_by_split,
@@ -529,46 +547,28 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
         return {k: v / n for k, v in sums.items()}
 
     head = net.subscore_head
-    for p in net.parameters():
-        p.requires_grad_(False)
-    for p in head.parameters():
-        p.requires_grad_(True)
-    opt = torch.optim.AdamW(head.parameters(), lr=sc.own_mode_lr, weight_decay=tc.weight_decay)
+    opt = _head_only(net, head, sc.own_mode_lr, tc.weight_decay)
     log_path = out / "own_mode_log.csv"
     columns = ["epoch", "train_subscore", "val_own_bce", "val_other_bce", "epoch_s"]
     first = val_bce()
     with open(log_path, "w", newline="") as fh:
         csv.writer(fh).writerows([columns, [0, "", f"{first['own']:.6g}", f"{first['other']:.6g}", ""]])
     best, best_state = (first["own"] + first["other"]) / 2, None
-    dataset = BatchDataset(data["train"])
-    flip_gen = torch.Generator().manual_seed(tc.seed * 104729 + 1)
     torch.manual_seed(tc.seed * 7919 + 1)
-    for epoch in range(sc.own_mode_epochs):
-        t = time.perf_counter()
-        batches = epoch_batches(len(dataset), tc.batch_size, tc.seed + 1, epoch, 0, 1)
-        net.eval()
-        head.train()
-        total = 0.0
-        for idx in tqdm(batches, desc=f"own-mode epoch {epoch + 1}/{sc.own_mode_epochs}", disable=not progress,
-                        mininterval=10):
-            batch = dataset[idx]
-            flip = torch.rand(len(idx), generator=flip_gen) < tc.mirror_prob
-            batch = mirror_batch(batch, flip)
-            with torch.no_grad():
-                ctx = net.encode(batch)
-            xy, scores, mask = candidates(batch, train=True)
-            loss = subscore_loss(net.subscore_logits(ctx, xy), scores, mask.float())
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(head.parameters(), tc.grad_clip)
-            opt.step()
-            total += float(loss.detach())
+
+    def loss_of(batch) -> torch.Tensor:
+        with torch.no_grad():
+            ctx = net.encode(batch)
+        xy, scores, mask = candidates(batch, train=True)
+        return subscore_loss(net.subscore_logits(ctx, xy), scores, mask.float())
+
+    for epoch, train, seconds in _head_epochs(net, head, opt, BatchDataset(data["train"]), tc, sc.own_mode_epochs, 1,
+                                              "own-mode", loss_of, progress):
         v = val_bce()
         with open(log_path, "a", newline="") as fh:
-            csv.writer(fh).writerow([epoch + 1, f"{total / len(batches):.6g}", f"{v['own']:.6g}", f"{v['other']:.6g}",
-                                     f"{time.perf_counter() - t:.1f}"])
-        print(f"own-mode epoch {epoch + 1}: train {total / len(batches):.4f} val own {v['own']:.4f} "
-              f"other {v['other']:.4f}", flush=True)
+            csv.writer(fh).writerow([epoch, f"{train:.6g}", f"{v['own']:.6g}", f"{v['other']:.6g}",
+                                     f"{seconds:.1f}"])
+        print(f"own-mode epoch {epoch}: train {train:.4f} val own {v['own']:.4f} other {v['other']:.4f}", flush=True)
         if (v["own"] + v["other"]) / 2 < best:
             best, best_state = (v["own"] + v["other"]) / 2, {k: w.clone() for k, w in net.state_dict().items()}
     source.unlink()
@@ -577,9 +577,7 @@ def _own_mode_stage(args, cfg: ModelConfig, net: AnchDriveNet, data, cache, feat
         return
     net.load_state_dict(best_state)
     metrics = evaluate(net, data["val"], torch.device("cpu"), cfg.diffusion.denoising_steps, tc.seed)
-    extra = {k: v for k, v in old.items() if k not in ("format", "format_version", "kind", "config_json", "state_dict",
-                                                        "optimizer")}
-    extra.update(val_metrics=metrics, own_mode_val_bce=best)
+    extra = {**_extras(old), "val_metrics": metrics, "own_mode_val_bce": best}
     save_checkpoint(best_path, "anchdrive", to_dict(cfg), net.state_dict(), **extra)
     (out / "val_metrics.json").write_text(json.dumps({"model": metrics, "own_mode_val_bce": best,
                                                       "constant_velocity": extra.get("cv_val_metrics"),
