@@ -284,18 +284,22 @@ class HybridPlanner:
         fallbacks: list[list[str]] = [[] for _ in scenes]
         # the PDM-Closed proposals first, so the model's head call scores them beside its own modes
         rule, rule_ms, extra = [None] * len(scenes), [0.0] * len(scenes), None
+        lane_indices = [None] * len(scenes)
         if self.policy is not None and self.config.proposals.include_pdm:
             for k, obs in enumerate(observations):
                 t = time.perf_counter()
                 rule[k] = self._fallback_proposals(obs, fallbacks[k])
                 rule_ms[k] = (time.perf_counter() - t) * 1e3
+                if rule[k][1] == "pdm_closed":  # the rank context is built: the model reuses its lane index
+                    lane_indices[k] = self.scorer.context(obs).geom.lane_index
             extra = [np.concatenate([r[0], self._brake(obs)[None]])
                      for r, obs in zip(rule, observations)]
         t0 = time.perf_counter()
         model_pass, model_failure = None, None
         if self.policy is not None:
             try:
-                model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts, extra_xyh=extra)
+                model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts, extra_xyh=extra,
+                                             lane_indices=lane_indices)
             except Exception as exc:
                 model_failure = f"model_failed: {type(exc).__name__}: {exc}"
         model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))

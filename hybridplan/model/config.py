@@ -136,7 +136,7 @@ class ForecastConfig(StrictModel):
     head learns only where agents leave the rule (queues that stop, turns, lane changes)."""
     head_epochs: int = Field(0, ge=0)
     """Forecast-head stage after the main epochs: the head alone, re-initialised, on frozen tokens
-    (the epoch with the lowest val minADE is kept); 0 skips it."""
+    (the epoch with the lowest val forecast loss is kept); 0 skips it."""
     head_lr: float = Field(1e-3, gt=0)
 
 

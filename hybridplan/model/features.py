@@ -199,11 +199,12 @@ class FeatureExtractor:
         a = scene.agents
         return np.argsort(np.linalg.norm(a.xy_m, axis=1), kind="stable")[: self.config.tokens.max_objects]
 
-    def rule_forecasts(self, scene: Scene) -> np.ndarray:
+    def rule_forecasts(self, scene: Scene, lane_index=None) -> np.ndarray:
         """(max_objects, AGENT_FUTURE_STEPS, 2) float32: the lane-following forecast of the agent in each object slot
         at 0.1 s from t0 (ego frame; the scorer's rule, `scoring.forecast`, at its defaults, so the
         model's input does not move with the scoring config), zeros in empty slots. It reads only
-        the observation: boxes, velocities and histories at t0 and the map."""
+        the observation: boxes, velocities and histories at t0 and the map. `lane_index`: a
+        `LaneIndex` of the map's lanes already built (the rank scorer's), else one is built here."""
         from hybridplan.scoring.forecast import LaneFollowingForecaster
 
         if self._rule is None:
@@ -211,7 +212,8 @@ class FeatureExtractor:
         out = np.zeros((self.config.tokens.max_objects, AGENT_FUTURE_STEPS, 2), np.float32)
         if len(scene.agents):
             order = self.object_order(scene)
-            tracks = self._rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map)
+            tracks = self._rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map,
+                                         lane_index=lane_index)
             out[:len(order)] = tracks.xy_m[order]
         return out
 

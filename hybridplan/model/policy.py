@@ -150,19 +150,21 @@ class AnchDrivePolicy:
     def _batch(self, scenes: list[Scene]) -> dict[str, torch.Tensor]:
         return self._inputs(scenes)[0]
 
-    def _inputs(self, scenes: list[Scene]) -> tuple[dict[str, torch.Tensor], np.ndarray | None]:
+    def _inputs(self, scenes: list[Scene], lane_indices: Sequence | None = None
+                ) -> tuple[dict[str, torch.Tensor], np.ndarray | None]:
         """The model inputs of `scenes`, and where the forecast head adds its modes to the
-        lane-following rule, the rule forecasts at 0.1 s (B, max_objects, 41, 2) (else None)."""
+        lane-following rule, the rule forecasts at 0.1 s (B, max_objects, 41, 2) (else None).
+        `lane_indices`: per scene a `LaneIndex` of its lanes already built, or None."""
         feats, rule = [], []
         lane_base = self.net.forecaster is not None and self.net.forecaster.base == "lane_following"
-        for scene in scenes:
+        for k, scene in enumerate(scenes):
             obs = scene.observation()
             cmd = self.command_provider.command(obs)
             if cmd != obs.command:
                 obs = replace(obs, command=cmd)
             feats.append(self.features(obs))
             if lane_base:
-                rule.append(self.features.rule_forecasts(obs))
+                rule.append(self.features.rule_forecasts(obs, None if lane_indices is None else lane_indices[k]))
         batch = collate(feats)
         dense = None
         if lane_base:
@@ -179,15 +181,17 @@ class AnchDrivePolicy:
         return torch.stack(out).to(self.device)
 
     @torch.inference_mode()
-    def run(self, scenes: list[Scene], forecasts: bool = True,
-            extra_xyh: Sequence[np.ndarray] | None = None) -> "ModelPass":
+    def run(self, scenes: list[Scene], forecasts: bool = True, extra_xyh: Sequence[np.ndarray] | None = None,
+            lane_indices: Sequence | None = None) -> "ModelPass":
         """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates.
         `forecasts=False` leaves `Proposals.forecast` None (the head still runs: the sub-scores read it),
         saving the conversion to 0.1 s agent tracks (about 1 ms per scene) for callers that do not use them.
         `extra_xyh`: per scene, other candidates (E_i, 8, ≥2) known before the pass (e.g. rule-based
-        proposals); their learned sub-scores come from the modes' head call (`Proposals.extra_subscores`)."""
+        proposals); their learned sub-scores come from the modes' head call (`Proposals.extra_subscores`).
+        `lane_indices`: per scene a `LaneIndex` of its lanes the caller has already built (the rank
+        scorer's), used for the rule forecasts of a lane-following forecast base; None builds them here."""
         extra, counts = self._extra(scenes, extra_xyh)
-        batch, rule = self._inputs(scenes)
+        batch, rule = self._inputs(scenes, lane_indices)
         out = self.net.sample(batch, self.denoising_steps, self.noise(scenes), self.inference_t, extra)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()

@@ -384,3 +384,15 @@ def test_mirroring_flips_the_rule_forecasts():
              "map_points": torch.zeros(2, 1, 2, 2), "map_type": torch.zeros(2, 1, dtype=torch.long)}
     out = mirror_batch(batch, torch.tensor([True, False]))
     assert torch.equal(out[RULE_KEY][0], xy[0] * torch.tensor([1.0, -1.0])) and torch.equal(out[RULE_KEY][1], xy[1])
+
+
+def test_rule_forecasts_with_the_scorers_lane_index_are_the_same(scenes):
+    """The planner hands the model the rank scorer's lane index; the rule forecasts do not change."""
+    from hybridplan.scoring.geometry import MapGeometry
+
+    fx = FeatureExtractor(_tiny().features)
+    for scene in scenes:
+        obs = scene.observation()
+        shared = MapGeometry(obs.map, 100.0).lane_index
+        own = FeatureExtractor(_tiny().features).rule_forecasts(obs)
+        np.testing.assert_array_equal(fx.rule_forecasts(obs, shared), own)
