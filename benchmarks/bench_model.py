@@ -1,5 +1,5 @@
 """AnchDrive inference benchmark on CPU: parameters, ms per scene (batch 1 and 64, 1–5 DDIM steps, the
-planner's model stage before and after this round's changes), feature extraction ms, peak memory, the inference noise in metres per pose, and with a dataset cache the val figures of the top mode (FDE, jerk
+planner's model stage traced and eager), feature extraction ms, peak memory, the inference noise in metres per pose, and with a dataset cache the val figures of the top mode (FDE, jerk
 proxy, how often it is the oracle mode) and min-over-modes FDE. Last line: one JSON object.
 
     python benchmarks/bench_model.py [--checkpoint checkpoints/anchdrive.pt] [--repeats 50]
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     with torch.inference_mode():
         noise1 = policy.noise(scenes[:1])
         for steps in range(1, 6):
-            net_ms = _ms(lambda: policy.net.sample(batch1, steps, noise1, max(steps, policy.inference_t)),
+            net_ms = _ms(lambda: policy._call("sample", batch1, steps, noise1, max(steps, policy.inference_t)),
                          args.repeats)
             policy.denoising_steps = steps
             policy.inference_t = max(steps, policy.inference_t)
@@ -107,16 +107,18 @@ def main(argv=None) -> int:
             rows.append((steps, net_ms, total_ms))
         policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
         extra = policy.static_anchors_xyh      # 16 other candidates, as the planner's 15 PDM + brake
-        b1, b1_no_fc, plan_before, plan_now = _ms_interleaved([
+        eager = AnchDrivePolicy(policy.net, denoising_steps=policy.denoising_steps, trace=False)
+        b1, b1_no_fc, plan_now, plan_eager = _ms_interleaved([
             lambda i: policy.propose(scenes[i % 64]),
             lambda i: policy.run([scenes[i % 64]], forecasts=False),
-            _with_steps(policy, 2, lambda i: policy.run([scenes[i % 64]], forecasts=False).subscores(0, extra)),
-            _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra]))],
+            _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra])),
+            _with_steps(eager, 1, lambda i: eager.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra]))],
             args.repeats)
         torch.set_num_threads(args.threads)
         batch64 = policy._batch(scenes)
         noise64 = policy.noise(scenes)
-        net64 = _ms(lambda: policy.net.sample(batch64, default_steps, noise64), max(5, args.repeats // 5), warmup=2)
+        net64 = _ms(lambda: policy._call("sample", batch64, default_steps, noise64, policy.inference_t),
+                    max(5, args.repeats // 5), warmup=2)
         total64 = _ms(lambda: policy.propose_batch(scenes), max(5, args.repeats // 5), warmup=2)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     val = _val_figures(policy, args.data, args.val_samples) if args.data else {}
@@ -133,9 +135,8 @@ def main(argv=None) -> int:
     print(f"default ({default_steps} steps from t = {policy.inference_t}): {b1:.2f} ms per scene at batch 1; "
           f"{b1_no_fc:.2f} ms without the forecasts' conversion to agent tracks (the planner's default, "
           "learned.forecasts: false), interleaved")
-    print(f"the planner's model stage (no forecast conversion, 16 other candidates' learned sub-scores): "
-          f"{plan_now:.2f} ms with 1 step and the others scored in the pass (shipped), {plan_before:.2f} ms with "
-          "2 steps and a second head call (before), interleaved")
+    print(f"the planner's model stage (1 step, no forecast conversion, 16 other candidates' learned sub-scores "
+          f"in the pass): {plan_now:.2f} ms traced (shipped), {plan_eager:.2f} ms eager, interleaved")
     noise_m = {str(t): round(policy.net.inference_noise_m(t), 3) for t in (0, 2, 4, 8, 16, 50)}
     print(f"inference noise, RMS m per pose about the anchor, by t: {noise_m}")
     if val:
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
               f"{val['val_min_fde_m']:.2f} m, top mode = oracle {100 * val['top_is_oracle_fraction']:.1f} %, "
               f"jerk proxy {val['jerk_proxy_top']:.2f} m/s³ (human futures {val['jerk_proxy_human']:.2f})")
     print(json.dumps({"params": params, "ms_batch1": round(b1, 3), "ms_batch1_without_forecasts": round(b1_no_fc, 3),
-                      "ms_planner_model_stage": round(plan_now, 3), "ms_planner_model_stage_before": round(plan_before, 3),
+                      "ms_planner_model_stage": round(plan_now, 3), "ms_planner_model_stage_eager": round(plan_eager, 3),
                       "ms_batch1_network": round(rows[default_steps - 1][1], 3),
                       "ms_per_scene_batch64": round(total64 / 64, 3),
                       "ms_per_scene_batch64_network": round(net64 / 64, 3), "ms_features": round(feat_ms, 3),

@@ -6,6 +6,7 @@ model:                      # AnchDrive proposals; off -> PDM-Closed proposals
   device: cpu
   seed: 0
   torch_threads: 1          # process-wide intra-op threads for inference (null = torch's choice)
+  trace: true               # TorchScript traces per input shape: the same outputs, about half the CPU time (false: eager)
 proposals:
   include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
   brake_decel_mps2: 3.0     # the always-present "brake in lane along the current heading" candidate, at least:

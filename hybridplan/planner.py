@@ -54,6 +54,9 @@ class ModelStage(StrictModel):
     torch_threads: int | None = Field(1, ge=1)
     """Intra-op threads for inference (process-wide); batch-1 inference of this small model gains nothing
     from more, and extra threads spinning against other work on a 2-core machine cost 100× (null = torch's choice)."""
+    trace: bool = True
+    """Run the network through TorchScript traces, one per input shape (`hybridplan.model.traced`): the
+    same outputs bit for bit at about half the CPU time of the eager network at batch 1."""
 
 
 class ProposalStage(StrictModel):
@@ -238,7 +241,8 @@ class HybridPlanner:
             try:
                 self.policy = AnchDrivePolicy.from_checkpoint(
                     resolve_path(config.model.checkpoint), device=config.model.device,
-                    denoising_steps=config.model.denoising_steps, seed=config.model.seed)
+                    denoising_steps=config.model.denoising_steps, seed=config.model.seed,
+                    trace=config.model.trace)
             except Exception as exc:  # a missing or corrupt checkpoint must not stop planning
                 self.model_error = f"{type(exc).__name__}: {exc}"
         from hybridplan.scoring import EPDMScorer, ScoringConfig
@@ -310,6 +314,8 @@ class HybridPlanner:
                 notes.append(f"model_unavailable: {self.model_error}")
             if model_failure:
                 notes.append(model_failure)
+            if self.policy is not None and self.policy.trace_error:
+                notes.append(f"model_trace_failed: {self.policy.trace_error}; the eager network used")
             prev, note = previous[k]
             if note:
                 notes.append(note)

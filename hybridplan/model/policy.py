@@ -18,6 +18,7 @@ from hybridplan.model.config import ModelConfig, SelectionConfig
 from hybridplan.model.features import POSE_STEPS, RULE_KEY, FeatureExtractor, collate
 from hybridplan.model.heads import SUBSCORE_NAMES, AgentState, Forecast
 from hybridplan.model.network import AnchDriveNet, Context
+from hybridplan.model.traced import TracedNet
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, Scene
 
 
@@ -74,12 +75,14 @@ class AnchDrivePolicy:
     seed)`, so proposals are deterministic per scene and seed and do not depend on the batch.
     The command comes from `command_provider` (default: `scene.command`). Creating a policy turns
     on torch's flush-denormal mode (process-wide): on CPU, denormal floats in attention made
-    inference and training several times slower.
+    inference and training several times slower. With `trace` (the default) the network runs through
+    TorchScript traces (`traced.TracedNet`: identical outputs, about half the CPU time at batch 1); a
+    trace that fails leaves the eager network in use and its reason in `trace_error`.
     """
 
     def __init__(self, net: AnchDriveNet, device: str = "cpu", denoising_steps: int | None = None, seed: int = 0,
                  command_provider: CommandProvider | None = None, inference_t: int | None = None,
-                 selection: dict | None = None):
+                 selection: dict | None = None, trace: bool = True):
         torch.set_flush_denormal(True)
         if selection:
             net.config = net.config.model_copy(update={"selection": load_config(
@@ -99,6 +102,8 @@ class AnchDrivePolicy:
         pos, _ = basis_at(np.arange(AGENT_FUTURE_STEPS) * DT_S)
         self._dense_pos = torch.tensor(pos, dtype=torch.float32)
         self._dense_t = torch.arange(AGENT_FUTURE_STEPS, dtype=torch.float32) * DT_S
+        self.traced = TracedNet(self.net) if trace else None
+        self.trace_error: str | None = None
 
     @classmethod
     def from_config(cls, config: dict | ModelConfig | str | None = None, static_anchors: np.ndarray | None = None,
@@ -121,7 +126,8 @@ class AnchDrivePolicy:
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", denoising_steps: int | None = None,
                         seed: int = 0, command_provider: CommandProvider | None = None,
-                        inference_t: int | None = None, selection: dict | None = None) -> "AnchDrivePolicy":
+                        inference_t: int | None = None, selection: dict | None = None,
+                        trace: bool = True) -> "AnchDrivePolicy":
         data = load_checkpoint(path, "anchdrive")
         try:
             cfg = load_config(ModelConfig, data["config"])
@@ -137,7 +143,7 @@ class AnchDrivePolicy:
             raise CheckpointError(f"{path}: {exc}") from None
         load_state(path, net, state)
         return cls(net, device=device, denoising_steps=denoising_steps, seed=seed, command_provider=command_provider,
-                   inference_t=inference_t, selection=selection)
+                   inference_t=inference_t, selection=selection, trace=trace)
 
     def config_dict(self) -> dict:
         return to_dict(self.config)
@@ -192,7 +198,7 @@ class AnchDrivePolicy:
         scorer's), used for the rule forecasts of a lane-following forecast base; None builds them here."""
         extra, counts = self._extra(scenes, extra_xyh)
         batch, rule = self._inputs(scenes, lane_indices)
-        out = self.net.sample(batch, self.denoising_steps, self.noise(scenes), self.inference_t, extra)
+        out = self._call("sample", batch, self.denoising_steps, self.noise(scenes), self.inference_t, extra)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()
         sub = None if out.subscores is None else out.subscores.cpu().numpy()
@@ -205,6 +211,16 @@ class AnchDrivePolicy:
                                None if extra_sub is None else _named(extra_sub[i, :counts[i]]))
                      for i in range(len(scenes))]
         return ModelPass(self, out.context, proposals)
+
+    def _call(self, name: str, *args):
+        """The network's `name` ("sample" or "subscore_logits"), traced unless tracing is off or has failed."""
+        if self.traced is not None:
+            try:
+                return getattr(self.traced, name)(*args)
+            except Exception as exc:  # tracing is an optimisation: the eager network gives the same outputs
+                self.trace_error = f"{name}: {type(exc).__name__}: {exc}"
+                self.traced = None
+        return getattr(self.net, name)(*args)
 
     def _extra(self, scenes: list[Scene], extra_xyh: Sequence[np.ndarray] | None):
         """The extra candidates as one zero-padded tensor (B, max E, 8, 2) and their counts, or (None, None)."""
@@ -274,13 +290,12 @@ class ModelPass:
     @torch.inference_mode()
     def subscores(self, index: int, trajectories_xyh: np.ndarray) -> dict[str, np.ndarray] | None:
         """Learned sub-score probabilities (K,) per name for K trajectories (K, 8, ≥2) of scene `index`."""
-        net = self.policy.net
-        if net.subscore_head is None or len(trajectories_xyh) == 0:
+        if self.policy.net.subscore_head is None or len(trajectories_xyh) == 0:
             return None
         ctx = _select(self.context, index)
         xy = torch.as_tensor(np.asarray(trajectories_xyh)[None, :, :, :2], dtype=torch.float32,
                              device=self.policy.device)
-        return _named(net.subscore_logits(ctx, xy).sigmoid()[0].cpu().numpy())
+        return _named(self.policy._call("subscore_logits", ctx, xy).sigmoid()[0].cpu().numpy())
 
 
 def _select(ctx: Context, index: int) -> Context:
