@@ -12,7 +12,7 @@ diffusion: {train_timesteps: 1000, beta_start: 1.0e-4, beta_end: 0.02, train_max
 loss: {score: ce, positive: static, score_weight: 1.0, traj_weight: 1.0, dynamic_wta_weight: 1.0,
        dynamic_all_weight: 0.1, forecast_weight: 0.5, subscore_weight: 1.0}
 forecast: {enabled: true, modes: 6, layers: 1, base: lane_following, head_epochs: 10}
-subscores: {enabled: true, own_mode_epochs: 2}
+subscores: {enabled: true, own_mode_epochs: 4}   # 4 rather than 2: val +0.23 ± 0.15 EPDMS as the planner (docs/RESULTS.md)
 selection: {rule: learned, imitation_weight: 0.03, dynamic_log_offset: 0.0}
 train: {epochs: 3, batch_size: 64, lr: 1.0e-3, weight_decay: 1.0e-4, warmup_steps: 100, seed: 0, max_val_samples: 2000,
         mirror_prob: 0.5, patience: 3}
