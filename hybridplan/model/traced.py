@@ -5,7 +5,8 @@ dispatch around them, not the arithmetic. A trace (`torch.jit.trace`) records th
 and replays them from C++: the outputs are bit-identical to the eager call on this network (tested),
 at roughly half the CPU time. A trace fixes the shapes and the Python-side constants it saw (batch
 size, number of extra candidates, denoising steps, start timestep), so one trace is kept per such
-signature, and the least recently used one is dropped beyond `max_traces`.
+signature, and the least recently used one is dropped beyond `max_traces`. A signature is traced on
+its second call: a one-off call (a test, a demo's single plan) runs eager rather than pay the trace.
 
 Traced calls run under `torch.inference_mode` like the eager ones; training never uses them.
 torch marks `torch.jit.trace` deprecated (in favour of `torch.compile` and `torch.export`), but on this
@@ -35,6 +36,7 @@ class TracedNet:
         self.net = net
         self.max_traces = max_traces
         self._traces: OrderedDict[tuple, tuple[torch.jit.ScriptModule, Any]] = OrderedDict()
+        self._seen: OrderedDict[tuple, None] = OrderedDict()
 
     def sample(self, batch: dict[str, torch.Tensor], steps: int, noise_n: torch.Tensor, inference_t: int,
                extra_xy: torch.Tensor | None = None) -> SampleOutput:
@@ -62,10 +64,16 @@ class TracedNet:
     def clear(self) -> None:
         """Drop every trace (they share the network's weights, but not a changed structure or config)."""
         self._traces.clear()
+        self._seen.clear()
 
     def _run(self, key: tuple, call: Callable, inputs: tuple):
         key = key + tuple((tuple(x.shape), x.dtype, x.device) for x in inputs)
         if key not in self._traces:
+            if key not in self._seen:  # first call of this signature: eager
+                self._seen[key] = None
+                while len(self._seen) > 4 * self.max_traces:
+                    self._seen.popitem(last=False)
+                return call(*inputs)
             self._traces[key] = self._trace(self.net, call, inputs)
             while len(self._traces) > self.max_traces:
                 self._traces.popitem(last=False)

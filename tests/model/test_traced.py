@@ -39,20 +39,32 @@ def test_traced_pass_equals_the_eager_one_bit_for_bit(scenes):
     traced, eager = _pair()
     extra = [np.random.default_rng(0).normal(0, 5, (4, 8, 3))] * 2
     for batch, ex in (([scenes[0]], None), ([scenes[1]], extra[:1]), (scenes[2:4], extra)):
-        a, b = traced.run(batch, extra_xyh=ex), eager.run(batch, extra_xyh=ex)
-        for pa, pb in zip(a.proposals, b.proposals):
-            _same(pa, pb)
-        plan = a.proposals[0].trajectories_xyh[:1]
-        sa, sb = a.subscores(0, plan), b.subscores(0, plan)
-        assert all(np.array_equal(sa[k], sb[k]) for k in sa), "the re-check's sub-scores"
+        b = eager.run(batch, extra_xyh=ex)
+        plan = b.proposals[0].trajectories_xyh[:1]
+        sb = b.subscores(0, plan)
+        for call in range(2):                      # the first call of a signature runs eager, the second traced
+            a = traced.run(batch, extra_xyh=ex)
+            for pa, pb in zip(a.proposals, b.proposals):
+                _same(pa, pb)
+            sa = a.subscores(0, plan)
+            assert all(np.array_equal(sa[k], sb[k]) for k in sa), "the re-check's sub-scores"
     assert traced.trace_error is None
     assert len(traced.traced._traces) == 4, "three sample signatures; one of the re-check (a context row, one plan)"
+
+
+def test_a_one_off_call_is_not_traced(scenes):
+    traced, _ = _pair()
+    traced.propose(scenes[0])
+    assert len(traced.traced._traces) == 0
+    traced.propose(scenes[1])                      # the same signature, seen the second time
+    assert len(traced.traced._traces) == 1
 
 
 def test_one_trace_per_signature_and_the_oldest_dropped(scenes):
     traced, eager = _pair()
     traced.traced.max_traces = 1
     for ex in ([np.zeros((2, 8, 3))], [np.zeros((5, 8, 3))], [np.zeros((2, 8, 3))]):
+        traced.run([scenes[0]], extra_xyh=ex)
         a, b = traced.run([scenes[0]], extra_xyh=ex), eager.run([scenes[0]], extra_xyh=ex)
         _same(a.proposals[0], b.proposals[0])
         assert len(traced.traced._traces) == 1
@@ -60,7 +72,9 @@ def test_one_trace_per_signature_and_the_oldest_dropped(scenes):
 
 def test_traces_read_the_networks_weights_not_copies(scenes):
     traced, eager = _pair()
+    traced.propose(scenes[0])
     before = traced.propose(scenes[0])
+    assert len(traced.traced._traces) == 1
     with torch.no_grad():
         for p in traced.net.layers[-1].score.parameters():
             p.add_(0.5)
