@@ -13,6 +13,7 @@ smoother:                     # solvers.KinematicSmoother
   comfort_margin: 0.8         # fraction of each EPDMS comfort bound (from configs/scoring.yaml) the rows use
   comfort_weight: 1.0e+5      # rho of the comfort rows' penalty rho/2 w^2 (w: violation / bound)
   corridor_weight: 10.0       # rho of the corridor rows' (comfort wins where both cannot hold)
+  base_smoothing: 10.0        # the first pass's base minimises the cost with w_acc, w_jerk x this (fewer second passes)
   heading_speed_floor_mps: 1.0  # below about this speed the heading leans on the reference
   max_slip: 0.3               # lateral speed across the base heading per unit forward speed (soft)
   max_passes: 15              # later passes (relinearised, rows tightened) only if the exact comfort check fails

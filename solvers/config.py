@@ -148,6 +148,11 @@ class SmootherConfig(_SolverSchema):
     corridor_weight: float = Field(10.0, gt=0)
     """ρ of the corridor rows' penalty: far below `comfort_weight`, so the output leaves the
     corridor where the reference itself is not comfortable within it."""
+    base_smoothing: float = Field(10.0, ge=1)
+    """The base (the first pass's linearisation point and frame) minimises the same cost with
+    `w_acc` and `w_jerk` × this: a smoother frame turns less, so the rows' linearisation, which leaves
+    out the frame's turning, holds better and fewer calls need a second pass (1: the QP's own
+    unconstrained optimum)."""
     heading_speed_floor_mps: float = Field(1.0, gt=0)
     """Below this speed the output heading leans back on the reference heading."""
     max_slip: float = Field(0.3, gt=0)

@@ -11,8 +11,10 @@ rotated there and the output back).
 1. *Reference*: the input poses (8 at 0.5 s, or 40 at 0.1 s) and the start (0, 0, ψ₀) give
    p_ref (cubic spline in time, initial slope v₀) and ψ_ref (spline of the unwrapped headings).
 2. *Base* (`solvers.frenet`): the unconstrained optimum of the cost below in Cartesian
-   coordinates, started exactly in the initial state (a fixed linear map), and its frame
-   (origin B_k, heading θ_k ≈ the base's direction of travel, the reference heading at rest).
+   coordinates with w_acc and w_jerk × ``base_smoothing`` (10: a frame that turns less keeps
+   the rows' linearisation, which leaves out the frame's turning, closer), started exactly in the
+   initial state (a fixed linear map), and its frame (origin B_k, heading θ_k ≈ the base's
+   direction of travel, the reference heading at rest).
 3. *QP* (`solvers.problem`, matrices built once per history length): the output is the base
    plus an along-track deviation δs and a lateral deviation d in the frame, each a
    piecewise-jerk chain with ``δs_0 = δṡ_0 = δs̈_0 = 0`` and ``d_0 = ḋ_0 = 0`` (hard, by
@@ -250,8 +252,8 @@ class KinematicSmoother:
         gradient = comfort_operators(k, cfg.dt_s).gradient
         self._mode(0)
         qp = self._modes[0].qp
-        self._base = BaseFit(qp.pos_map, qp.vel_map, gradient, cfg.dt_s, cfg.w_ref, cfg.w_acc, cfg.w_jerk,
-                             cfg.heading_speed_floor_mps)
+        self._base = BaseFit(qp.pos_map, qp.vel_map, gradient, cfg.dt_s, cfg.w_ref, cfg.w_acc * cfg.base_smoothing,
+                             cfg.w_jerk * cfg.base_smoothing, cfg.heading_speed_floor_mps)
 
     # ----- public -------------------------------------------------------------------------
     @property

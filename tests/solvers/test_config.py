@@ -33,6 +33,7 @@ def test_unknown_keys_are_named():
     ({"comfort_weight": 0.0}, "smoother.comfort_weight"),
     ({"max_slip": -0.1}, "smoother.max_slip"),
     ({"daqp": {"iter_limit": 0}}, "smoother.daqp.iter_limit"),
+    ({"base_smoothing": 0.5}, "smoother.base_smoothing"),
 ])
 def test_bad_smoother_values_name_the_field(data, field):
     with pytest.raises(SolverConfigError, match=field.replace(".", r"\.")):

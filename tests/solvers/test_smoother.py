@@ -74,6 +74,25 @@ def test_an_inactive_qp_is_solved_at_its_closed_form_optimum(backend):
     np.testing.assert_allclose(qp.free_of(sol.accel), expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
 
 
+def test_the_base_is_smoother_than_the_qp_optimum_and_the_qp_still_decides(noisy_futures):
+    """`base_smoothing` moves only the first linearisation point: with every bound open the answer is
+    the QP's unconstrained optimum either way (to millimetres), while the base under it turns less."""
+    clean, noisy, ego = noisy_futures[3]
+    loose = ComfortBounds(-100.0, 100.0, 100.0, 1e3, 1e3, 100.0, 1e3)
+    frames, outputs = [], []
+    for factor in (1.0, 10.0):
+        cfg = SmootherConfig(backend="daqp", base_smoothing=factor, corridor_lon_m=100.0, corridor_lat_m=100.0,
+                             max_slip=100.0)
+        smoother = KinematicSmoother(cfg, loose)
+        ref_xy, ref_heading = dense_reference(noisy, 5, ego, DT)
+        frames.append(smoother._base.frame(ref_xy, ref_heading, ego.speed_mps, ego.accel_mps2))
+        outputs.append(smoother.smooth(noisy, ego))
+    turn = [float(np.sum(f.rate2**2)) for f in frames]
+    assert turn[1] < 0.5 * turn[0]
+    assert all(r.success and r.passes == 1 and r.soft_violation < 1e-2 for r in outputs)
+    # the cost's acceleration terms are linearised in the frame, so the optimum moves by millimetres
+    np.testing.assert_allclose(outputs[1].dense_xyh, outputs[0].dense_xyh, atol=1e-2)
+
 def test_rotating_the_input_rotates_the_output(smoother):
     xyh, turn = circle(9.0, 0.2), 0.7
     base = smoother.smooth(xyh, InitialState(9.0, 0.3))
