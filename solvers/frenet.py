@@ -1,7 +1,7 @@
 r"""The base trajectory the smoother's QP works around, its moving frame, and the composition.
 
-Base: the unconstrained optimum of the smoother's cost (`SmootherConfig`: w_ref, w_acc,
-w_jerk) over piecewise-jerk motions that start in the initial state (p₀ = 0, v₀ along ψ₀, the
+Base: the unconstrained optimum of a cost like the smoother's (the weights `BaseFit` is given:
+`SmootherConfig` w_ref, and w_acc, w_jerk × `base_smoothing`) over piecewise-jerk motions that start in the initial state (p₀ = 0, v₀ along ψ₀, the
 measured longitudinal a₀), a fixed linear map of the reference and (v₀, a₀), solved per axis in
 the start frame (x along ψ₀).
 

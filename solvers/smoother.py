@@ -128,7 +128,7 @@ class SmoothResult:
 
     xyh: np.ndarray
     """(M, 3) (x_m, y_m, heading_rad) at the input's times: the smoothed trajectory (the base,
-    the unconstrained optimum, where no solver returned a point)."""
+    an unconstrained fit, where no solver returned a point)."""
     dense_xyh: np.ndarray
     """(N+1, 3) states at t = 0, Δt, ..., horizon."""
     velocity_mps: np.ndarray
