@@ -1,9 +1,9 @@
 r"""The base trajectory the smoother's QP works around, its moving frame, and the composition.
 
 Base: the unconstrained optimum of a cost like the smoother's (the weights `BaseFit` is given:
-`SmootherConfig` w_ref, and w_acc, w_jerk × `base_smoothing`) over piecewise-jerk motions that start in the initial state (p₀ = 0, v₀ along ψ₀, the
-measured longitudinal a₀), a fixed linear map of the reference and (v₀, a₀), solved per axis in
-the start frame (x along ψ₀).
+`SmootherConfig` w_ref, and w_acc, w_jerk × `base_smoothing`) over piecewise-jerk motions that
+start in the initial state (p₀ = 0, v₀ along ψ₀, the measured longitudinal a₀), a fixed linear map
+of the reference and (v₀, a₀), solved per axis in the start frame (x along ψ₀).
 
 Frame at sample k: origin B_k, heading θ_k = ψ_ref,k + atan2(n_ref·B'_k, hypot(max(t_ref·B'_k,
 0), v_floor)): the base's direction of travel well above v_floor, bending back to the reference

@@ -93,6 +93,7 @@ def test_the_base_is_smoother_than_the_qp_optimum_and_the_qp_still_decides(noisy
     # the cost's acceleration terms are linearised in the frame, so the optimum moves by millimetres
     np.testing.assert_allclose(outputs[1].dense_xyh, outputs[0].dense_xyh, atol=1e-2)
 
+
 def test_rotating_the_input_rotates_the_output(smoother):
     xyh, turn = circle(9.0, 0.2), 0.7
     base = smoother.smooth(xyh, InitialState(9.0, 0.3))
