@@ -2,7 +2,8 @@
 (`make train`), and the dynamic-head ablations of Table 2 (`--only ablations`, `make train-ablations`).
 
     python scripts/train_checkpoints.py [--data CACHE] [--source DIR ...] [--runs runs] [--out checkpoints]
-        [--only anchdrive static_anchors ego_mlp | ablations | heads_bev heads_bev_objects heads_bev_objects_map]
+        [--only anchdrive static_anchors ego_mlp | ablations | heads_bev heads_bev_objects heads_bev_objects_map
+         heads_all]
         [--seed N] [--epochs N] [--max-samples N] [key=value ...]
 
 Without --data a dataset cache is built under RUNS/cache from --source (default: the shared CommonRoad
@@ -35,17 +36,20 @@ CONFIGS = ROOT / "configs" / "model"
 MODELS = {
     "anchdrive": ("anchdrive.yaml", [], ""),
     "static_anchors": ("static_anchors.yaml", [], ""),
-    "heads_bev": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev]", "name=heads_bev"], "ablation"),
-    "heads_bev_objects": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev, objects]", "name=heads_bev_objects"],
+    "heads_bev": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev]", "name=heads_bev"], "ablation"),
+    "heads_bev_objects": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects]", "name=heads_bev_objects"],
                           "ablation"),
-    "heads_bev_objects_map": ("anchdrive.yaml", ["anchors.dynamic_heads=[bev, objects, map]",
-                                                 "name=heads_bev_objects_map"], "ablation"),
+    "heads_bev_objects_map": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects, map]",
+                                                      "name=heads_bev_objects_map"], "ablation"),
+    "heads_all": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects, map, command]", "name=heads_all"],
+                  "ablation"),
 }
-"""name → (config, overrides, sub-folder of OUT). The ablations add dynamic heads cumulatively to the
-static anchors, with every other setting of anchdrive.yaml (Table 2)."""
+"""name → (config, overrides, sub-folder of OUT). Table 2's rows add dynamic heads cumulatively to the
+static anchors with every other setting of static_anchors.yaml (one protocol for the five rows: the
+constant-velocity forecast base, no forecast stage), so a row differs from the next by its heads alone."""
 SHIPPED = ("anchdrive", "static_anchors", "ego_mlp")
 """What `make train` trains (Table 1); `make train-ablations` trains ABLATIONS (Table 2)."""
-ABLATIONS = ("heads_bev", "heads_bev_objects", "heads_bev_objects_map")
+ABLATIONS = ("heads_bev", "heads_bev_objects", "heads_bev_objects_map", "heads_all")
 
 
 def default_sources() -> list[Path]:

@@ -311,8 +311,10 @@ def family_table(families: dict, title: str = "Method", labels: dict[str, str] |
 
 HEAD_ABLATION = (("none", "static_anchors.pt"), ("+BEV", "ablation/heads_bev.pt"),
                  ("+objects", "ablation/heads_bev_objects.pt"), ("+map", "ablation/heads_bev_objects_map.pt"),
-                 ("+command", "anchdrive.pt"))
-"""Table 2's rows and their checkpoints, relative to a checkpoint folder (`checkpoints/` for seed 0)."""
+                 ("+command", "ablation/heads_all.pt"))
+"""Table 2's rows and their checkpoints, relative to a checkpoint folder (`checkpoints/` for seed 0): one
+training protocol (`scripts/train_checkpoints.py`), so the shipped AnchDrive, with its forecast stage,
+is not a row."""
 SEED_MARK = " seed "
 STEPS_ABLATION_T = 8
 """Table 3's truncation level: 1 to 5 DDIM steps all fit below it (the shipped default t = 2 fits 1 or 2)."""

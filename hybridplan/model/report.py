@@ -10,6 +10,7 @@ ROWS = (("anchdrive", "AnchDrive (16 static + 4 dynamic anchors)"),
         ("static_anchors", "Static anchors only (DiffusionDrive-like, 16 anchors)"),
         ("ablation/heads_bev", "+BEV head (Table 2)"), ("ablation/heads_bev_objects", "+BEV, objects heads (Table 2)"),
         ("ablation/heads_bev_objects_map", "+BEV, objects, map heads (Table 2)"),
+        ("ablation/heads_all", "+BEV, objects, map, command heads (Table 2)"),
         ("ego_mlp", "Ego-status MLP (ego history + command)"))
 
 
