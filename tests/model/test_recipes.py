@@ -44,7 +44,6 @@ def test_table2_rows_share_the_static_anchors_protocol(recipes):
 
 
 def test_the_head_ablation_table_reads_what_the_recipes_ship(recipes):
-    shipped = {"static_anchors.pt"} | {f"{recipes.MODELS[n][2]}/{n}.pt" for n in recipes.ABLATIONS}
-    assert [ckpt for _, ckpt in HEAD_ABLATION] == ["static_anchors.pt"] + [f"ablation/{n}.pt" for n in recipes.ABLATIONS]
-    assert set(ckpt for _, ckpt in HEAD_ABLATION) == shipped
+    shipped = ["static_anchors.pt"] + [f"{recipes.MODELS[n][2]}/{n}.pt" for n in recipes.ABLATIONS]
+    assert [ckpt for _, ckpt in HEAD_ABLATION] == shipped
     assert all((ROOT / "checkpoints" / ckpt).is_file() for ckpt in shipped)
