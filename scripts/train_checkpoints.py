@@ -33,23 +33,20 @@ from hybridplan.model.checkpoint import export_run  # noqa: E402
 from hybridplan.model.report import write_val_report  # noqa: E402
 
 CONFIGS = ROOT / "configs" / "model"
+ABLATIONS = ("heads_bev", "heads_bev_objects", "heads_bev_objects_map", "heads_all")
+"""Table 2's rows after the static anchors: the dynamic heads of HEADS added one at a time."""
+HEADS = ("bev", "objects", "map", "command")
 MODELS = {
     "anchdrive": ("anchdrive.yaml", [], ""),
     "static_anchors": ("static_anchors.yaml", [], ""),
-    "heads_bev": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev]", "name=heads_bev"], "ablation"),
-    "heads_bev_objects": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects]", "name=heads_bev_objects"],
-                          "ablation"),
-    "heads_bev_objects_map": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects, map]",
-                                                      "name=heads_bev_objects_map"], "ablation"),
-    "heads_all": ("static_anchors.yaml", ["anchors.dynamic_heads=[bev, objects, map, command]", "name=heads_all"],
-                  "ablation"),
+    **{name: ("static_anchors.yaml", [f"anchors.dynamic_heads=[{', '.join(HEADS[:k])}]", f"name={name}"], "ablation")
+       for k, name in enumerate(ABLATIONS, 1)},
 }
 """name → (config, overrides, sub-folder of OUT). Table 2's rows add dynamic heads cumulatively to the
 static anchors with every other setting of static_anchors.yaml (one protocol for the five rows: the
 constant-velocity forecast base, no forecast stage), so a row differs from the next by its heads alone."""
 SHIPPED = ("anchdrive", "static_anchors", "ego_mlp")
 """What `make train` trains (Table 1); `make train-ablations` trains ABLATIONS (Table 2)."""
-ABLATIONS = ("heads_bev", "heads_bev_objects", "heads_bev_objects_map", "heads_all")
 
 
 def default_sources() -> list[Path]:
