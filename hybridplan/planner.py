@@ -30,7 +30,7 @@ from pydantic import Field, field_validator, model_validator
 
 from hybridplan import metrics
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
-from hybridplan.scene import FUTURE_TIMES_S, Scene, wrap_angle
+from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, FUTURE_TIMES_S, Scene, wrap_angle
 from hybridplan.scoring.forecast import along_track
 
 GATES = tuple(m.name for m in metrics.GATES)
@@ -288,14 +288,14 @@ class HybridPlanner:
         fallbacks: list[list[str]] = [[] for _ in scenes]
         # the PDM-Closed proposals first, so the model's head call scores them beside its own modes
         rule, rule_ms, extra = [None] * len(scenes), [0.0] * len(scenes), None
-        lane_indices = [None] * len(scenes)
+        rule_tracks = [None] * len(scenes)
         if self.policy is not None and self.config.proposals.include_pdm:
             for k, obs in enumerate(observations):
                 t = time.perf_counter()
                 rule[k] = self._fallback_proposals(obs, fallbacks[k])
+                if rule[k][1] == "pdm_closed":  # the rank context is built: the model reuses its forecasts
+                    rule_tracks[k] = self._model_rule_tracks(obs)
                 rule_ms[k] = (time.perf_counter() - t) * 1e3
-                if rule[k][1] == "pdm_closed":  # the rank context is built: the model reuses its lane index
-                    lane_indices[k] = self.scorer.context(obs).geom.lane_index
             extra = [np.concatenate([r[0], self._brake(obs)[None]])
                      for r, obs in zip(rule, observations)]
         t0 = time.perf_counter()
@@ -303,7 +303,7 @@ class HybridPlanner:
         if self.policy is not None:
             try:
                 model_pass = self.policy.run(observations, forecasts=self.config.learned.forecasts, extra_xyh=extra,
-                                             lane_indices=lane_indices)
+                                             rule_tracks=rule_tracks)
             except Exception as exc:
                 model_failure = f"model_failed: {type(exc).__name__}: {exc}"
         model_ms = (time.perf_counter() - t0) * 1e3 / max(1, len(scenes))
@@ -418,6 +418,17 @@ class HybridPlanner:
         cfg = self.config.proposals
         decel = min(max(cfg.brake_decel_mps2, -scene.ego.accel_mps2), cfg.brake_max_decel_mps2)
         return brake_in_lane_plan(scene, decel)
+
+    def _model_rule_tracks(self, scene: Scene):
+        """The model's lane-following rule forecast of every agent, from the built rank context: its own
+        forecasts where the scorer forecasts with the same rule (`FeatureExtractor.rule`), else the rule
+        run on the context's lane index."""
+        ctx = self.scorer.context(scene)
+        rule = self.policy.features.rule
+        if (self.scorer.forecaster == rule and self.scorer.config.sim.dt_s == DT_S
+                and ctx.likely_tracks.xy_m.shape[1] == AGENT_FUTURE_STEPS):
+            return ctx.likely_tracks
+        return rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map, lane_index=ctx.geom.lane_index)
 
     def _fallback_proposals(self, scene: Scene, fallbacks: list[str]) -> tuple[np.ndarray, str]:
         """PDM-Closed proposals (the rank scorer's reference set, with the rule forecasts: the rule half

@@ -199,21 +199,33 @@ class FeatureExtractor:
         a = scene.agents
         return np.argsort(np.linalg.norm(a.xy_m, axis=1), kind="stable")[: self.config.tokens.max_objects]
 
-    def rule_forecasts(self, scene: Scene, lane_index=None) -> np.ndarray:
-        """(max_objects, AGENT_FUTURE_STEPS, 2) float32: the lane-following forecast of the agent in each object slot
-        at 0.1 s from t0 (ego frame; the scorer's rule, `scoring.forecast`, at its defaults, so the
-        model's input does not move with the scoring config), zeros in empty slots. It reads only
-        the observation: boxes, velocities and histories at t0 and the map. `lane_index`: a
-        `LaneIndex` of the map's lanes already built (the rank scorer's), else one is built here."""
+    @property
+    def rule(self):
+        """The scorer's lane-following forecaster (`scoring.forecast`) at its defaults: the model's input
+        does not move with the scoring config."""
         from hybridplan.scoring.forecast import LaneFollowingForecaster
 
         if self._rule is None:
             self._rule = LaneFollowingForecaster()
+        return self._rule
+
+    def rule_forecasts(self, scene: Scene, tracks=None) -> np.ndarray:
+        """(max_objects, AGENT_FUTURE_STEPS, 2) float32: the `rule` forecast of the agent in each object slot
+        at 0.1 s from t0 (ego frame), zeros in empty slots. It reads only the observation: boxes,
+        velocities and histories at t0 and the map. `tracks`: that forecast of every agent of the scene
+        already made (an `AgentTracks`, one row per agent in agent order, AGENT_FUTURE_STEPS at DT_S:
+        the rank scorer's, when it forecasts with the same rule), else it is made here."""
         out = np.zeros((self.config.tokens.max_objects, AGENT_FUTURE_STEPS, 2), np.float32)
-        if len(scene.agents):
+        n = len(scene.agents)
+        if tracks is None:
+            if not n:
+                return out
+            tracks = self.rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map)
+        elif tracks.xy_m.shape[:2] != (n, AGENT_FUTURE_STEPS) or not np.array_equal(tracks.agent_index, np.arange(n)):
+            raise ValueError(f"rule tracks: expected one row per agent ({n}) in agent order with {AGENT_FUTURE_STEPS} "
+                             f"steps, got shape {tracks.xy_m.shape} and agent_index {tracks.agent_index.tolist()}")
+        if n:
             order = self.object_order(scene)
-            tracks = self._rule.forecast(scene.agents, AGENT_FUTURE_STEPS, DT_S, map_data=scene.map,
-                                         lane_index=lane_index)
             out[:len(order)] = tracks.xy_m[order]
         return out
 

@@ -156,11 +156,12 @@ class AnchDrivePolicy:
     def _batch(self, scenes: list[Scene]) -> dict[str, torch.Tensor]:
         return self._inputs(scenes)[0]
 
-    def _inputs(self, scenes: list[Scene], lane_indices: Sequence | None = None
+    def _inputs(self, scenes: list[Scene], rule_tracks: Sequence | None = None
                 ) -> tuple[dict[str, torch.Tensor], np.ndarray | None]:
         """The model inputs of `scenes`, and where the forecast head adds its modes to the
         lane-following rule, the rule forecasts at 0.1 s (B, max_objects, 41, 2) (else None).
-        `lane_indices`: per scene a `LaneIndex` of its lanes already built, or None."""
+        `rule_tracks`: per scene the rule's forecast of every agent already made, or None
+        (`FeatureExtractor.rule_forecasts`)."""
         feats, rule = [], []
         lane_base = self.net.forecaster is not None and self.net.forecaster.base == "lane_following"
         for k, scene in enumerate(scenes):
@@ -170,7 +171,7 @@ class AnchDrivePolicy:
                 obs = replace(obs, command=cmd)
             feats.append(self.features(obs))
             if lane_base:
-                rule.append(self.features.rule_forecasts(obs, None if lane_indices is None else lane_indices[k]))
+                rule.append(self.features.rule_forecasts(obs, None if rule_tracks is None else rule_tracks[k]))
         batch = collate(feats)
         dense = None
         if lane_base:
@@ -188,16 +189,16 @@ class AnchDrivePolicy:
 
     @torch.inference_mode()
     def run(self, scenes: list[Scene], forecasts: bool = True, extra_xyh: Sequence[np.ndarray] | None = None,
-            lane_indices: Sequence | None = None) -> "ModelPass":
+            rule_tracks: Sequence | None = None) -> "ModelPass":
         """One model pass over `scenes`: the proposals, and the encoded scenes for scoring more candidates.
         `forecasts=False` leaves `Proposals.forecast` None (the head still runs: the sub-scores read it),
         saving the conversion to 0.1 s agent tracks (about 1 ms per scene) for callers that do not use them.
         `extra_xyh`: per scene, other candidates (E_i, 8, ≥2) known before the pass (e.g. rule-based
         proposals); their learned sub-scores come from the modes' head call (`Proposals.extra_subscores`).
-        `lane_indices`: per scene a `LaneIndex` of its lanes the caller has already built (the rank
-        scorer's), used for the rule forecasts of a lane-following forecast base; None builds them here."""
+        `rule_tracks`: per scene the lane-following rule's forecast of every agent (`FeatureExtractor.rule`)
+        the caller has already made (the rank scorer's), or None: made here where the forecast base needs it."""
         extra, counts = self._extra(scenes, extra_xyh)
-        batch, rule = self._inputs(scenes, lane_indices)
+        batch, rule = self._inputs(scenes, rule_tracks)
         out = self._call("sample", batch, self.denoising_steps, self.noise(scenes), self.inference_t, extra)
         poses, scores, anchors = (out.poses.cpu().numpy(), out.scores.cpu().numpy(), out.anchors.cpu().numpy())
         selection = out.selection.cpu().numpy()

@@ -152,6 +152,17 @@ class LaneFollowingForecaster:
         return cls(cfg.min_speed_mps, cfg.max_heading_diff_rad, cfg.offset_decay_time_s, cfg.accel_gain,
                    cfg.accel_time_s, tuple(cfg.accel_limits_mps2))
 
+    def _settings(self) -> tuple:
+        return (self.min_speed_mps, self.max_heading_diff_rad, self.offset_decay_time_s, self.accel_gain,
+                self.accel_time_s, self.accel_limits_mps2)
+
+    def __eq__(self, other) -> bool:
+        """Forecasters with the same settings forecast the same, whatever their caches hold."""
+        return isinstance(other, LaneFollowingForecaster) and self._settings() == other._settings()
+
+    def __hash__(self) -> int:
+        return hash(self._settings())
+
     # ------------------------------------------------------------------ public
     def forecast(self, agents: Agents, n_steps: int = AGENT_FUTURE_STEPS, dt_s: float = DT_S,
                  map_data: MapData | None = None, lane_index: LaneIndex | None = None) -> AgentTracks:

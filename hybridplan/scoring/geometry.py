@@ -174,13 +174,11 @@ class MapGeometry:
         x, y = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
         start, idx = _points_in_boxes(x, y, np.ascontiguousarray(self.bounds[near]))
         inside = self._edges.interior(x, y, near, start, idx)
-        for c, j in enumerate(near):
-            sel = idx[start[c]:start[c + 1]]
-            got = inside[start[c]:start[c + 1]]
-            out[sel, c] = got == 1
-            unsure = sel[got < 0]
-            if len(unsure):
-                out[unsure, c] = shapely.contains_xy(self.polygons[j], x[unsure], y[unsure])
+        col = np.repeat(np.arange(len(near)), np.diff(start))      # the lane column of each (point, box) pair
+        out[idx, col] = inside == 1
+        for c in np.unique(col[inside < 0]):                       # the rare points the compiled test leaves
+            unsure = idx[start[c]:start[c + 1]][inside[start[c]:start[c + 1]] < 0]
+            out[unsure, c] = shapely.contains_xy(self.polygons[near[c]], x[unsure], y[unsure])
         return near, out
 
     def membership(self, xy_m: np.ndarray) -> np.ndarray:
@@ -201,13 +199,13 @@ class MapGeometry:
         x, y = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
         start, idx = _points_in_boxes(x, y, np.ascontiguousarray(grown))
         within = self._edges.within(x, y, near, start, idx, tolerance_m)
-        for c, j in enumerate(near):
+        out[idx[within == 1]] = True
+        col = np.repeat(np.arange(len(near)), np.diff(start))
+        for c in np.unique(col[within < 0]):                       # the rare points the compiled test leaves
             sel = idx[start[c]:start[c + 1]]
-            got = within[start[c]:start[c + 1]]
-            out[sel[got == 1]] = True
-            unsure = sel[(got < 0) & ~out[sel]]
+            unsure = sel[(within[start[c]:start[c + 1]] < 0) & ~out[sel]]
             if len(unsure):
-                out[unsure] = shapely.dwithin(self.polygons[j], shapely.points(pts[unsure]), tolerance_m)
+                out[unsure] = shapely.dwithin(self.polygons[near[c]], shapely.points(pts[unsure]), tolerance_m)
         return out
 
 

@@ -386,13 +386,29 @@ def test_mirroring_flips_the_rule_forecasts():
     assert torch.equal(out[RULE_KEY][0], xy[0] * torch.tensor([1.0, -1.0])) and torch.equal(out[RULE_KEY][1], xy[1])
 
 
-def test_rule_forecasts_with_the_scorers_lane_index_are_the_same(scenes):
-    """The planner hands the model the rank scorer's lane index; the rule forecasts do not change."""
-    from hybridplan.scoring.geometry import MapGeometry
+def test_rule_forecasts_from_the_rank_scorers_forecasts_are_the_same(scenes):
+    """The planner hands the model the rank scorer's forecasts where it forecasts with the model's rule
+    (the shipped configs), else the rule run on the scorer's lane index; the model's input is the same."""
+    from hybridplan.planner import HybridPlanner
+    from hybridplan.scoring import EPDMScorer, load_scoring_config
 
+    planner = HybridPlanner.from_config(overrides=["smoother.enabled=false"])
+    assert planner.scorer.forecaster == planner.policy.features.rule
+    other = EPDMScorer(load_scoring_config(overrides=["forecast.accel_gain=0.5"]), mode="rank")
+    assert other.forecaster != planner.policy.features.rule
     fx = FeatureExtractor(_tiny().features)
     for scene in scenes:
         obs = scene.observation()
-        shared = MapGeometry(obs.map, 100.0).lane_index
         own = FeatureExtractor(_tiny().features).rule_forecasts(obs)
+        shared = planner._model_rule_tracks(obs)
+        assert shared is planner.scorer.context(obs).likely_tracks
         np.testing.assert_array_equal(fx.rule_forecasts(obs, shared), own)
+        planner.scorer = other
+        np.testing.assert_array_equal(fx.rule_forecasts(obs, planner._model_rule_tracks(obs)), own)
+        planner.scorer = EPDMScorer(load_scoring_config(), mode="rank")
+    obs = next(s.observation() for s in scenes if len(s.agents) > 1)
+    shared = planner._model_rule_tracks(obs)
+    with pytest.raises(ValueError, match="rule tracks"):
+        fx.rule_forecasts(obs, shared.subset(np.arange(len(shared)) > 0))
+
+
