@@ -128,6 +128,23 @@ def test_ec_zero_for_sharply_disagreeing_consecutive_plans(scorer):
     assert np.all(scorer.score(scene, braking_plan(10.0, 4.0)[None]).ec == 1.0), "no previous plan: EC = 1"
 
 
+def test_ec_follows_the_previous_plan_given_on_each_call(scorer):
+    """The previous plan's simulation is kept with the scene's context between calls (the planner's
+    ranking and its re-check pass the same plan); another plan, or the same array changed, is simulated anew."""
+    scene = straight_road(speed_mps=10.0)
+    t_prev = np.arange(1, 9) * 0.5 - 0.5
+    steady = np.column_stack([-5.0 + 10.0 * (t_prev + 0.5), np.zeros(8), np.zeros(8)])
+    swerve = np.column_stack([10.0 * np.arange(1, 9) * 0.5, 2.0 * np.sin(np.arange(1, 9) * 1.5), np.zeros(8)])
+    plan = constant_speed_plan(10.0)[None]
+    assert scorer.score(scene, plan, previous=steady).ec[0] == 1.0
+    assert scorer.score(scene, plan, previous=swerve).ec[0] == 0.0
+    assert scorer.score(scene, plan, previous=steady).ec[0] == 1.0
+    changed = steady.copy()
+    assert scorer.score(scene, plan, previous=changed).ec[0] == 1.0
+    changed[:] = swerve
+    assert scorer.score(scene, plan, previous=changed).ec[0] == 0.0
+
+
 def test_ep_is_progress_over_the_best_reference(scorer):
     scene = straight_road(speed_mps=10.0)
     table = scorer.score(scene, np.stack([constant_speed_plan(10.0), constant_speed_plan(5.0)]))
