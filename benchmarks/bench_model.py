@@ -107,12 +107,16 @@ def main(argv=None) -> int:
             rows.append((steps, net_ms, total_ms))
         policy.denoising_steps, policy.inference_t = default_steps, policy.config.diffusion.inference_t
         extra = policy.static_anchors_xyh      # 16 other candidates, as the planner's 15 PDM + brake
+        # the planner's rank context forecasts every agent with the model's rule before the model stage
+        rule = [policy.features.rule.forecast(s.agents, map_data=s.map) for s in scenes]
         eager = AnchDrivePolicy(policy.net, denoising_steps=policy.denoising_steps, trace=False)
         b1, b1_no_fc, plan_now, plan_eager = _ms_interleaved([
             lambda i: policy.propose(scenes[i % 64]),
             lambda i: policy.run([scenes[i % 64]], forecasts=False),
-            _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra])),
-            _with_steps(eager, 1, lambda i: eager.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra]))],
+            _with_steps(policy, 1, lambda i: policy.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra],
+                                                        rule_tracks=[rule[i % 64]])),
+            _with_steps(eager, 1, lambda i: eager.run([scenes[i % 64]], forecasts=False, extra_xyh=[extra],
+                                                      rule_tracks=[rule[i % 64]]))],
             args.repeats)
         torch.set_num_threads(args.threads)
         batch64 = policy._batch(scenes)
@@ -136,7 +140,7 @@ def main(argv=None) -> int:
           f"{b1_no_fc:.2f} ms without the forecasts' conversion to agent tracks (the planner's default, "
           "learned.forecasts: false), interleaved")
     print(f"the planner's model stage (1 step, no forecast conversion, 16 other candidates' learned sub-scores "
-          f"in the pass): {plan_now:.2f} ms traced (shipped), {plan_eager:.2f} ms eager, interleaved")
+          f"in the pass, the rule forecasts from the rank context): {plan_now:.2f} ms traced (shipped), {plan_eager:.2f} ms eager, interleaved")
     noise_m = {str(t): round(policy.net.inference_noise_m(t), 3) for t in (0, 2, 4, 8, 16, 50)}
     print(f"inference noise, RMS m per pose about the anchor, by t: {noise_m}")
     if val:
