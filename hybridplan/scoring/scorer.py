@@ -136,7 +136,7 @@ class SceneContext:
     proposals: ReferenceProposals
     reference_progress_m: float | None = None
     """Largest progress × NC·DAC·DDC·TLC over the reference proposals, once scored."""
-    previous: tuple[np.ndarray, SimulatedStates] | None = None
+    previous_plan: tuple[np.ndarray, SimulatedStates] | None = None
     """EC's last previous plan (8, 3) and its simulation (the planner's ranking and its re-check pass the same)."""
 
 
@@ -448,7 +448,7 @@ class EPDMScorer:
         prev = np.asarray(previous, dtype=np.float64).reshape(1, len(FUTURE_TIMES_S), 3)
         if not np.all(np.isfinite(prev)) or np.any(np.abs(prev) >= MAX_ABS_COORD_M):
             return np.ones(k), False
-        if ctx.previous is None or not np.array_equal(ctx.previous[0], prev[0]):
-            ctx.previous = (prev[0].copy(), simulate_plans(prev, sim_start_at(scene.ego, -2), ctx.ego_length_m,
-                                                           self.config.sim))
-        return two_frame_comfort(states, ctx.previous[1], self.config.extended_comfort), True
+        if ctx.previous_plan is None or not np.array_equal(ctx.previous_plan[0], prev[0]):
+            ctx.previous_plan = (prev[0].copy(), simulate_plans(prev, sim_start_at(scene.ego, -2),
+                                                                ctx.ego_length_m, self.config.sim))
+        return two_frame_comfort(states, ctx.previous_plan[1], self.config.extended_comfort), True
