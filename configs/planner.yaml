@@ -38,5 +38,6 @@ smoother:                   # OSQP comfort smoother on the winner
   config: configs/solver.yaml
   recheck: true             # score the smoothed plan again; keep the raw winner if it got worse:
   recheck_tolerance: 0.02   #   a gate lost, or the ranking score down by more than this
+  skip_comfortable: true    # a raw winner that passes rank-mode HC and EC is output as it is (val: level, docs/RESULTS.md)
 fallback:
   pdm_closed: true

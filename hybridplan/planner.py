@@ -138,6 +138,9 @@ class SmootherStage(StrictModel):
     """Score the smoothed plan again; keep the raw winner when smoothing fails a gate the raw winner passed
     or lowers the ranking score by more than `recheck_tolerance`."""
     recheck_tolerance: float = Field(0.02, ge=0)
+    skip_comfortable: bool = True
+    """Leave a raw winner that already passes the rank-mode HC and EC as it is: there is nothing to polish,
+    and neither the smoother nor the re-check runs (`smoothing_skipped`)."""
 
 
 class LearnedStage(StrictModel):
@@ -499,6 +502,9 @@ class HybridPlanner:
                 fallbacks: list[str], previous: np.ndarray | None, learned=None,
                 forecast=None) -> tuple[np.ndarray, bool]:
         if self.smoother is None:
+            return raw, False
+        if self.config.smoother.skip_comfortable and sub and sub["HC"][best] >= 1.0 and sub["EC"][best] >= 1.0:
+            fallbacks.append("smoothing_skipped: the raw winner passes HC and EC")
             return raw, False
         from solvers import InitialState
 

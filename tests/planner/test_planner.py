@@ -11,6 +11,10 @@ from hybridplan.data import synthetic
 from hybridplan.planner import PlanResult
 
 
+ALWAYS_SMOOTH = "smoother.skip_comfortable=false"
+"""The smoother runs on every winner, a comfortable one too (the tests of its fallbacks plan easy scenes)."""
+
+
 @pytest.fixture(scope="module")
 def planner():
     return HybridPlanner.from_config()
@@ -99,7 +103,7 @@ def test_non_finite_model_output_falls_back(monkeypatch):
 
 
 def test_smoother_failure_keeps_raw_winner(monkeypatch):
-    planner = HybridPlanner.from_config()
+    planner = HybridPlanner.from_config(overrides=[ALWAYS_SMOOTH])
 
     def boom(*a, **k):
         raise RuntimeError("forced")
@@ -112,7 +116,7 @@ def test_smoother_failure_keeps_raw_winner(monkeypatch):
 
 
 def test_smoothing_that_makes_things_worse_is_rejected(monkeypatch):
-    planner = HybridPlanner.from_config()
+    planner = HybridPlanner.from_config(overrides=[ALWAYS_SMOOTH])
     real = planner.smoother.smooth
 
     def off_road(xyh, ego, dt_s=None):
@@ -185,3 +189,29 @@ def test_previous_plan_enters_the_ranking_through_ec(planner):
     ec = with_prev.sub_scores["EC"]
     assert ec.min() == 0.0 and ec.max() == 1.0             # it now separates consistent from inconsistent plans
     assert ec[with_prev.chosen_index] == 1.0
+
+
+def test_a_comfortable_winner_is_left_unsmoothed(monkeypatch):
+    planner = HybridPlanner.from_config()
+    calls = []
+    real = planner.smoother.smooth
+    monkeypatch.setattr(planner.smoother, "smooth", lambda *a, **k: calls.append(1) or real(*a, **k))
+    result = planner.plan(synthetic.straight_road())   # cruising on a straight road: HC and EC pass
+    assert result.sub_scores["HC"][result.chosen_index] == 1.0 and result.sub_scores["EC"][result.chosen_index] == 1.0
+    assert not result.smoothed and not calls
+    np.testing.assert_array_equal(result.trajectory_xyh, result.raw_trajectory_xyh)
+    assert "smoothing_skipped: the raw winner passes HC and EC" in result.fallbacks
+
+
+def test_an_uncomfortable_winner_is_smoothed():
+    planner = HybridPlanner.from_config()
+    # braking at 6 m/s² from 23 to 14 m/s in the last 1.5 s, beyond HC's 4.05 m/s²: with that history no
+    # candidate passes HC, so the winner goes through the smoother
+    scene = synthetic.straight_road(speed_mps=14.0)
+    t = np.array([-1.5, -1.0, -0.5, 0.0])
+    ego = replace(scene.ego, history_xy_m=np.column_stack([14.0 * t + 3.0 * t ** 2, np.zeros(4)]),
+                  history_speed_mps=14.0 - 6.0 * t, history_accel_mps2=np.full(4, -6.0))
+    result = planner.plan(replace(scene, ego=ego))
+    assert result.sub_scores["HC"][result.chosen_index] < 1.0
+    assert not any(f.startswith("smoothing_skipped") for f in result.fallbacks)
+    assert result.smoothed or any(f.startswith(("smoothing_rejected", "smoother_")) for f in result.fallbacks)
