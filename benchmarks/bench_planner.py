@@ -3,7 +3,8 @@ the same scenes in the same run (interleaved scene by scene).
 
 Usage: python benchmarks/bench_planner.py [--scenes 200] [--data DIR] [--config FILE]
 Prints a table and, as its last line, one JSON object (plan_ms_median, plan_ms_p95, pdm_closed_ms_median,
-stages). Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
+stages, smoothing_skipped: plans whose raw winner needed no smoothing). No previous plan is passed, so EC
+passes and more winners skip the smoother than in closed-loop replanning (`hybridplan eval` counts them). Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
 """
 
 from __future__ import annotations
@@ -36,11 +37,12 @@ def main() -> int:
     pdm = PDMClosedPlanner(planner.scorer.config)
     planner.plan(scenes[0])
     pdm.plan(scenes[0])
-    rows, pdm_ms = [], []
+    rows, pdm_ms, skipped = [], [], 0
     for scene in scenes:
         t = time.perf_counter()
         res = planner.plan(scene)
         rows.append({**res.timings_ms, "plan": (time.perf_counter() - t) * 1e3})
+        skipped += any(f.startswith("smoothing_skipped") for f in res.fallbacks)
         t = time.perf_counter()
         pdm.plan(scene)
         pdm_ms.append((time.perf_counter() - t) * 1e3)
@@ -51,9 +53,11 @@ def main() -> int:
     for stage, v in stats.items():
         print(f"{stage:<12}{v['median_ms']:>10.2f}{v['p95_ms']:>10.2f}")
     print(f"{'pdm_closed':<12}{np.median(pdm_ms):>10.2f}{np.percentile(pdm_ms, 95):>10.2f}   (same scenes, interleaved)")
+    print(f"smoothing skipped (the raw winner passes HC and EC; no previous plan is given, so EC passes): "
+          f"{skipped} of {len(scenes)}")
     out = {"scenes": len(scenes), "plan_ms_median": round(stats["plan"]["median_ms"], 2),
            "plan_ms_p95": round(stats["plan"]["p95_ms"], 2), "pdm_closed_ms_median": round(float(np.median(pdm_ms)), 2),
-           "pdm_closed_ms_p95": round(float(np.percentile(pdm_ms, 95)), 2),
+           "pdm_closed_ms_p95": round(float(np.percentile(pdm_ms, 95)), 2), "smoothing_skipped": skipped,
            "stages": {k: {m: round(x, 2) for m, x in v.items()} for k, v in stats.items() if k != "plan"}}
     print(json.dumps(out))
     return 0
