@@ -533,9 +533,11 @@ class HybridPlanner:
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False
-            worse_gate = any(check[g][0] < sub[g][best] for g in self.config.ranking.gates)
-            new_rank = self.ranking_score(check, np.array([raw_conf]), None if learned is None else learned(out))[0]
-            if worse_gate or new_rank < raw_rank - self.config.smoother.recheck_tolerance:
+            # worse: a gate lost (then the smoothed plan's learned scores are not needed) or the score down
+            worse = (any(check[g][0] < sub[g][best] for g in self.config.ranking.gates)
+                     or self.ranking_score(check, np.array([raw_conf]), None if learned is None else learned(out))[0]
+                     < raw_rank - self.config.smoother.recheck_tolerance)
+            if worse:
                 fallbacks.append("smoothing_rejected: the re-check scored it worse; raw winner kept")
                 return raw, False
         return out, True
