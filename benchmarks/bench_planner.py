@@ -4,7 +4,8 @@ the same scenes in the same run (interleaved scene by scene).
 Usage: python benchmarks/bench_planner.py [--scenes 200] [--data DIR] [--config FILE]
 Prints a table and, as its last line, one JSON object (plan_ms_median, plan_ms_p95, pdm_closed_ms_median,
 stages, smoothing_skipped: plans whose raw winner needed no smoothing). No previous plan is passed, so EC
-passes and more winners skip the smoother than in closed-loop replanning (`hybridplan eval` counts them). Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
+passes and more winners skip the smoother than in closed-loop replanning (`hybridplan eval` counts them).
+Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
 """
 
 from __future__ import annotations

@@ -203,8 +203,11 @@ def test_a_comfortable_winner_is_left_unsmoothed(monkeypatch):
     assert "smoothing_skipped: the raw winner passes HC and EC" in result.fallbacks
 
 
-def test_an_uncomfortable_winner_is_smoothed():
+def test_an_uncomfortable_winner_is_smoothed(monkeypatch):
     planner = HybridPlanner.from_config()
+    calls = []
+    real = planner.smoother.smooth
+    monkeypatch.setattr(planner.smoother, "smooth", lambda *a, **k: calls.append(1) or real(*a, **k))
     # braking at 6 m/s² from 23 to 14 m/s in the last 1.5 s, beyond HC's 4.05 m/s²: with that history no
     # candidate passes HC, so the winner goes through the smoother
     scene = synthetic.straight_road(speed_mps=14.0)
@@ -214,4 +217,4 @@ def test_an_uncomfortable_winner_is_smoothed():
     result = planner.plan(replace(scene, ego=ego))
     assert result.sub_scores["HC"][result.chosen_index] < 1.0
     assert not any(f.startswith("smoothing_skipped") for f in result.fallbacks)
-    assert result.smoothed or any(f.startswith(("smoothing_rejected", "smoother_")) for f in result.fallbacks)
+    assert len(calls) == 1
