@@ -191,11 +191,17 @@ def test_previous_plan_enters_the_ranking_through_ec(planner):
     assert ec[with_prev.chosen_index] == 1.0
 
 
-def test_a_comfortable_winner_is_left_unsmoothed(monkeypatch):
-    planner = HybridPlanner.from_config()
+def _count_smoother_calls(planner, monkeypatch) -> list:
+    """A list that grows by one at each call of the planner's smoother (which still runs)."""
     calls = []
     real = planner.smoother.smooth
     monkeypatch.setattr(planner.smoother, "smooth", lambda *a, **k: calls.append(1) or real(*a, **k))
+    return calls
+
+
+def test_a_comfortable_winner_is_left_unsmoothed(monkeypatch):
+    planner = HybridPlanner.from_config()
+    calls = _count_smoother_calls(planner, monkeypatch)
     result = planner.plan(synthetic.straight_road())   # cruising on a straight road: HC and EC pass
     assert result.sub_scores["HC"][result.chosen_index] == 1.0 and result.sub_scores["EC"][result.chosen_index] == 1.0
     assert not result.smoothed and not calls
@@ -205,9 +211,7 @@ def test_a_comfortable_winner_is_left_unsmoothed(monkeypatch):
 
 def test_an_uncomfortable_winner_is_smoothed(monkeypatch):
     planner = HybridPlanner.from_config()
-    calls = []
-    real = planner.smoother.smooth
-    monkeypatch.setattr(planner.smoother, "smooth", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = _count_smoother_calls(planner, monkeypatch)
     # braking at 6 m/s² from 23 to 14 m/s in the last 1.5 s, beyond HC's 4.05 m/s²: with that history no
     # candidate passes HC, so the winner goes through the smoother
     scene = synthetic.straight_road(speed_mps=14.0)
