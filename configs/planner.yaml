@@ -29,6 +29,9 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   confidence: 0.0           # weight of the model score (0.02 cost 1.0 EPDMS on 200 test samples; see docs/RESULTS.md)
   use_previous_plan: true   # rank EC against the plan from 0.5 s earlier when the caller passes it
   gates: [NC, DAC, DDC, TLC]  # metric names (upper case); at least one of EP..EC must be > 0
+  crossing:                 # r *= 1 - weight * clip(1 - PET / horizon_s, 0, 1): PET = how soon the ego reaches a
+    weight: 0.3             #   crossing agent's forecast path after it (rank scorer, scoring.yaml crossing; 0 = off)
+    horizon_s: 2.0          #   (val: docs/RESULTS.md)
 learned:                    # what the model knows, in the ranking (issue #12)
   forecasts: false          #   rank NC/TTC against the model's agent forecasts instead of the rule's (val: docs/RESULTS.md)
   # learned sub-scores: u = rule^(1 - blend) * learned^blend

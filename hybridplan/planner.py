@@ -36,6 +36,8 @@ from hybridplan.scoring.forecast import along_track
 GATES = tuple(m.name for m in metrics.GATES)
 WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
 METRICS = (*GATES, *WEIGHTED, metrics.EPDMS.upper())
+PET = "PET"
+"""`PlanResult.sub_scores` key of the rank-mode post-encroachment time (s) where the scorer gives it."""
 """The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 IMPLAUSIBLE_RANK = -1.0
 """Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
@@ -102,6 +104,19 @@ class ScorerStage(StrictModel):
     `sub_scores["EPDMS"]` stays the one-future score; the ranking reads the sub-scores."""
 
 
+class CrossingPenalty(StrictModel):
+    """A plan that reaches a crossing agent's forecast path soon after the agent ranks lower: its score
+    is multiplied by 1 − weight · clip(1 − PET / horizon_s, 0, 1), PET being the rank scorer's
+    post-encroachment time (`hybridplan.scoring.encroachment`). A gap of 0 costs `weight`, one of
+    `horizon_s` or more nothing. Chosen on val (docs/RESULTS.md)."""
+
+    weight: float = Field(0.3, ge=0, le=1)
+    horizon_s: float = Field(2.0, gt=0)
+
+    def factor(self, pet_s: np.ndarray) -> np.ndarray:
+        return 1.0 - self.weight * np.clip(1.0 - np.asarray(pet_s, dtype=np.float64) / self.horizon_s, 0.0, 1.0)
+
+
 class RankingWeights(StrictModel):
     EP: float = Field(5.0, ge=0)
     TTC: float = Field(5.0, ge=0)
@@ -112,6 +127,7 @@ class RankingWeights(StrictModel):
     use_previous_plan: bool = True
     """Where the caller passes the plan from 0.5 s earlier, rank EC against it (temporal consistency)."""
     gates: list[str] = Field(default_factory=lambda: list(GATES))
+    crossing: CrossingPenalty = Field(default_factory=CrossingPenalty)
 
     @field_validator("gates")
     @classmethod
@@ -486,6 +502,8 @@ class HybridPlanner:
         gate = np.prod([sub[g] for g in w.gates], axis=0) if w.gates else np.ones(len(conf))
         weights = {m: getattr(w, m) for m in WEIGHTED}
         weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / sum(weights.values())
+        if PET in sub:
+            weighted = weighted * w.crossing.factor(sub[PET])
         return gate * weighted + w.confidence * conf
 
     def least_bad_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
@@ -568,8 +586,12 @@ class _LearnedScorer:
 
 
 def sub_scores(table) -> dict[str, np.ndarray]:
-    """A ScoreTable's metrics keyed by their upper-case names (NC … EC, EPDMS)."""
-    return {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in METRICS}
+    """A ScoreTable's metrics keyed by their upper-case names (NC … EC, EPDMS), and in rank mode the
+    post-encroachment time against crossing agents in s (PET, inf without a conflict)."""
+    out = {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in METRICS}
+    if table.crossing_gap_s is not None:
+        out[PET] = np.asarray(table.crossing_gap_s, dtype=np.float64)
+    return out
 
 
 def _previous_plan(previous) -> tuple[np.ndarray | None, str | None]:

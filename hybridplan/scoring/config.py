@@ -215,6 +215,17 @@ class RobustConfig(StrictModel):
     brake_lead: BrakeLeadConfig = Field(default_factory=BrakeLeadConfig)
 
 
+class CrossingConfig(StrictModel):
+    """Rank mode only: the post-encroachment time against crossing agents (`scoring/encroachment.py`)."""
+
+    enabled: bool = True
+    """False: `ScoreTable.crossing_gap_s` is None in rank mode too (the planner then ranks without it)."""
+    min_angle_rad: float = Field(0.5, gt=0, le=3.141592653589793)
+    """Ego and agent headings differ by more than this at the conflict: a crossing or merging path."""
+    min_agent_speed_mps: float = Field(0.5, ge=0)
+    """Agents at most this fast at t0 are left to NC."""
+
+
 class ScoringConfig(StrictModel):
     weights: Weights = Field(default_factory=Weights)
     area: AreaConfig = Field(default_factory=AreaConfig)
@@ -230,6 +241,7 @@ class ScoringConfig(StrictModel):
     route: RouteConfig = Field(default_factory=RouteConfig)
     forecast: ForecastConfig = Field(default_factory=ForecastConfig)
     robust: RobustConfig = Field(default_factory=RobustConfig)
+    crossing: CrossingConfig = Field(default_factory=CrossingConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 
 

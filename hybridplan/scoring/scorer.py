@@ -27,6 +27,7 @@ from hybridplan.scoring.cache import IdentityCache
 from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCollisionChecker
 from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
+from hybridplan.scoring.encroachment import crossing_gaps_s
 from hybridplan.scoring.forecast import Forecaster, make_forecaster, merge_forecast
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
@@ -70,6 +71,9 @@ class ScoreTable:
     collisions: CollisionResult = field(repr=False)
     mode: str = "eval"
     ec_available: bool = True
+    crossing_gap_s: np.ndarray | None = None
+    """Rank mode: (K,) post-encroachment time against crossing agents in s, inf without a conflict
+    (`scoring/encroachment.py`); None in eval mode or with `crossing.enabled` false."""
 
     def __len__(self) -> int:
         return len(self.epdms)
@@ -288,10 +292,14 @@ class EPDMScorer:
         metrics = {m: np.where(valid, v, 0.0) for m, v in metrics.items()}
         epdms = np.where(valid, aggregate(metrics, self.config.weights, with_ec), 0.0)
         f = cand.flags
+        gaps = None
+        if self.mode == "rank" and self.config.crossing.enabled:
+            gaps = crossing_gaps_s(cand.states.xy_m, cand.states.heading_rad, ctx.ego_length_m, ctx.ego_width_m,
+                                   ctx.tracks, self.config.crossing, cand.states.dt_s, cand.collisions.ignored_agents)
         return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),
                           ep_normaliser_m=normaliser, non_drivable=f.non_drivable, multiple_lanes=f.multiple_lanes,
                           oncoming=f.oncoming, in_intersection=f.in_intersection, states=cand.states,
-                          collisions=cand.collisions, mode=self.mode, ec_available=with_ec)
+                          collisions=cand.collisions, mode=self.mode, ec_available=with_ec, crossing_gap_s=gaps)
 
     def score_human(self, scene: Scene) -> ScoreTable:
         """The recorded human future scored by the same pipeline (eval mode only)."""
