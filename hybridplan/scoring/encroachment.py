@@ -10,28 +10,20 @@ candidates with a gap under 0.5 s, 3 % without one). The gap of a plan is
 
 over pairs where the ego at step i overlaps the agent's box at step j and their headings differ by
 more than `min_angle_rad` (a crossing or merging path, not a car in the same lane: following
-distance is TTC's). Bodies are covered by three discs of the box width along their length. Only
-road users moving at t0 count (a standing one is NC's). The ego passing first (t_i < t_j) is not
-counted: it is the agent that would run into the ego.
+distance is TTC's). Bodies are covered by three discs of the box width along their length (centres
+at the box centre and (length − width) / 2 either side). Only road users moving at t0 count (a
+standing one is NC's). The ego passing first (t_i < t_j) is not counted: it is the agent that would
+run into the ego. A compiled loop (numba) visits the latest agent step first and stops once no pair
+can beat a plan's gap so far.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from hybridplan.scene import wrap_angle
 from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import CrossingConfig
-
-DISC_OFFSETS = np.array([-1.0, 0.0, 1.0])
-"""Disc centres along the body, in units of (length − width) / 2."""
-
-
-def _discs(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """(…, 3, 2) centres of three discs of radius width / 2 that cover a box of `length` × `width`."""
-    off = np.maximum(length - width, 0.0)[..., None] / 2.0 * DISC_OFFSETS
-    direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    return xy[..., None, :] + off[..., None] * direction[..., None, :]
 
 
 def crossing_gaps_s(ego_xy_m: np.ndarray, ego_heading_rad: np.ndarray, ego_length_m: float, ego_width_m: float,
@@ -53,35 +45,57 @@ def crossing_gaps_s(ego_xy_m: np.ndarray, ego_heading_rad: np.ndarray, ego_lengt
     rows = np.flatnonzero(moving)
     if not len(rows):
         return gaps
-    ego_c = ego_xy_m[:, 1:]                                                           # (K, T-1, 2)
-    ego_h = ego_heading_rad[:, 1:]
-    ego_d = _discs(ego_c, ego_h, np.full(ego_h.shape, ego_length_m), np.full(ego_h.shape, ego_width_m))
-    lo, hi = ego_c.reshape(-1, 2).min(axis=0), ego_c.reshape(-1, 2).max(axis=0)
-    ego_r = np.hypot(ego_length_m, ego_width_m) / 2.0
-    steps = np.arange(t)
+    return _gaps_kernel(np.ascontiguousarray(ego_xy_m, dtype=np.float64),
+                        np.ascontiguousarray(ego_heading_rad, dtype=np.float64), float(ego_length_m), float(ego_width_m),
+                        np.ascontiguousarray(agents.xy_m, dtype=np.float64),
+                        np.ascontiguousarray(agents.heading_rad, dtype=np.float64),
+                        np.asarray(agents.length_m, dtype=np.float64), np.asarray(agents.width_m, dtype=np.float64),
+                        np.ascontiguousarray(agents.valid), rows.astype(np.int64), float(cfg.min_angle_rad), float(dt_s))
+
+
+@njit(cache=True)
+def _gaps_kernel(ego_xy, ego_h, ego_length, ego_width, a_xy, a_h, a_length, a_width, a_valid, rows, min_angle, dt):
+    """The loop of `crossing_gaps_s` over (agent, plan, ego step i, agent step j <= i), latest j first, so
+    the first touching pair of a state is its smallest gap; pairs that cannot beat a plan's gap are skipped."""
+    k_n, t_n = ego_h.shape
+    gaps = np.full(k_n, np.inf)
+    e_off = max(ego_length - ego_width, 0.0) / 2.0
+    e_r = np.hypot(ego_length, ego_width) / 2.0
     for a in rows:
-        v = agents.valid[a]
-        axy = agents.xy_m[a][v]
-        reach = ego_r + np.hypot(agents.length_m[a], agents.width_m[a]) / 2.0
-        if np.any(axy.min(axis=0) > hi + reach) or np.any(axy.max(axis=0) < lo - reach):
-            continue
-        # bounding circles first, then the three discs of each body for the pairs that remain
-        d2 = np.sum((ego_c[:, :, None, :] - axy[None, None]) ** 2, axis=-1)          # (K, T-1, valid steps)
-        kk, ii, jj = np.nonzero(d2 < reach * reach)
-        if not len(kk):
-            continue
-        a_step = steps[v][jj]
-        e_step = ii + 1
-        later = e_step >= a_step
-        kk, ii, e_step, a_step = kk[later], ii[later], e_step[later], a_step[later]
-        angle = np.abs(wrap_angle(ego_h[kk, ii] - agents.heading_rad[a, a_step]))
-        cross = angle > cfg.min_angle_rad
-        kk, ii, e_step, a_step = kk[cross], ii[cross], e_step[cross], a_step[cross]
-        if not len(kk):
-            continue
-        other = _discs(agents.xy_m[a, a_step], agents.heading_rad[a, a_step], np.full(len(a_step), agents.length_m[a]),
-                       np.full(len(a_step), agents.width_m[a]))                      # (P, 3, 2)
-        gap = np.linalg.norm(ego_d[kk, ii][:, :, None, :] - other[:, None], axis=-1).min(axis=(1, 2))
-        touch = gap < (ego_width_m + agents.width_m[a]) / 2.0
-        np.minimum.at(gaps, kk[touch], (e_step[touch] - a_step[touch]) * dt_s)
+        lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
+        for j in range(t_n):
+            if a_valid[a, j]:
+                lo_x, hi_x = min(lo_x, a_xy[a, j, 0]), max(hi_x, a_xy[a, j, 0])
+                lo_y, hi_y = min(lo_y, a_xy[a, j, 1]), max(hi_y, a_xy[a, j, 1])
+        reach = e_r + np.hypot(a_length[a], a_width[a]) / 2.0
+        touch = (ego_width + a_width[a]) / 2.0
+        a_off = max(a_length[a] - a_width[a], 0.0) / 2.0
+        for k in range(k_n):
+            for i in range(1, t_n):
+                ex, ey = ego_xy[k, i, 0], ego_xy[k, i, 1]
+                if ex < lo_x - reach or ex > hi_x + reach or ey < lo_y - reach or ey > hi_y + reach:
+                    continue
+                ech, esh = np.cos(ego_h[k, i]), np.sin(ego_h[k, i])
+                for j in range(i, -1, -1):
+                    if (i - j) * dt >= gaps[k]:
+                        break
+                    if not a_valid[a, j]:
+                        continue
+                    dx, dy = ex - a_xy[a, j, 0], ey - a_xy[a, j, 1]
+                    if dx * dx + dy * dy >= reach * reach:
+                        continue
+                    angle = abs((ego_h[k, i] - a_h[a, j] + np.pi) % (2.0 * np.pi) - np.pi)
+                    if angle <= min_angle:
+                        continue
+                    ach, ash = np.cos(a_h[a, j]), np.sin(a_h[a, j])
+                    hit = False
+                    for u in (-1.0, 0.0, 1.0):
+                        for w in (-1.0, 0.0, 1.0):
+                            px = dx + u * e_off * ech - w * a_off * ach
+                            py = dy + u * e_off * esh - w * a_off * ash
+                            if px * px + py * py < touch * touch:
+                                hit = True
+                    if hit:
+                        gaps[k] = (i - j) * dt
+                        break
     return gaps
