@@ -37,7 +37,7 @@ def test_plot_scene_and_plan_commands(tmp_path, data_dir):
     proc = _run(["-m", "hybridplan.cli", "plan", "--scenario", scenario, "--index", "2",
                  "--out", str(tmp_path / "plan.png")])
     assert proc.returncode == 0, proc.stderr
-    assert "chosen #" in proc.stdout and "EPDMS" in proc.stdout
+    assert "chosen #" in proc.stdout and "EPDMS" in proc.stdout and "PET" in proc.stdout
     assert (tmp_path / "scene.png").exists() and (tmp_path / "plan.png").exists()
 
 
