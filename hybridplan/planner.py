@@ -36,9 +36,9 @@ from hybridplan.scoring.forecast import along_track
 GATES = tuple(m.name for m in metrics.GATES)
 WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
 METRICS = (*GATES, *WEIGHTED, metrics.EPDMS.upper())
+"""The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 PET = "PET"
 """`PlanResult.sub_scores` key of the rank-mode post-encroachment time (s) where the scorer gives it."""
-"""The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 IMPLAUSIBLE_RANK = -1.0
 """Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
 MAX_ABS_PREVIOUS_M = 1e4

@@ -225,20 +225,24 @@ def test_an_uncomfortable_winner_is_smoothed(monkeypatch):
 
 
 def test_the_crossing_penalty_scales_the_ranking_by_the_post_encroachment_time(planner):
-    from hybridplan.planner import METRICS, PET
+    from hybridplan.planner import METRICS, PET, CrossingPenalty
 
+    pet = np.array([0.0, 1.0, 2.0, np.inf])
+    assert CrossingPenalty(weight=0.3, horizon_s=2.0).factor(pet) == pytest.approx([0.7, 0.85, 1.0, 1.0])
+    assert CrossingPenalty(weight=1.0, horizon_s=4.0).factor(pet) == pytest.approx([0.0, 0.25, 0.5, 1.0])
     sub = {m: np.ones(4) for m in METRICS}
-    sub[PET] = np.array([0.0, 1.0, 2.0, np.inf])       # the shipped weight 0.3 over a 2 s horizon
-    assert planner.ranking_score(sub, np.zeros(4)) == pytest.approx([0.7, 0.85, 1.0, 1.0])
+    sub[PET] = pet
+    shipped = planner.config.ranking.crossing
+    assert planner.ranking_score(sub, np.zeros(4)) == pytest.approx(shipped.factor(pet))
 
 
 def test_plans_through_a_crossing_agents_path_rank_lower_by_the_factor():
     crossing = synthetic.AgentSpec((20.0, -10.0), heading_rad=np.pi / 2, speed_mps=10.0)
     scene = synthetic.straight_road(speed_mps=10.0, agents=[crossing])
     rule_half = ["model.enabled=false"]
-    with_pet = HybridPlanner.from_config(overrides=rule_half).plan(scene)
+    planner = HybridPlanner.from_config(overrides=rule_half)
+    with_pet = planner.plan(scene)
     without = HybridPlanner.from_config(overrides=[*rule_half, "ranking.crossing.weight=0"]).plan(scene)
     pet = with_pet.sub_scores["PET"]
-    assert np.isfinite(pet).any() and (pet < 2.0).any()
-    factor = 1.0 - 0.3 * np.clip(1.0 - pet / 2.0, 0.0, 1.0)
-    assert with_pet.ranking_scores == pytest.approx(without.ranking_scores * factor)
+    assert np.isfinite(pet).any() and (pet < planner.config.ranking.crossing.horizon_s).any()
+    assert with_pet.ranking_scores == pytest.approx(without.ranking_scores * planner.config.ranking.crossing.factor(pet))
