@@ -23,7 +23,10 @@ features:
     points_per_polyline: 10
     polyline_max_length_m: 30.0
 forecast:
+  base: constant_velocity
   enabled: true
+  head_epochs: 0
+  head_lr: 0.001
   layers: 1
   median_weight: 1.0
   modes: 6
@@ -72,7 +75,7 @@ train:
   num_workers: 0
   patience: 3
   seed: 0
-  threads: null
+  threads: 1
   val_every_epochs: 1
   warmup_steps: 100
   weight_decay: 0.0001
