@@ -62,8 +62,7 @@ robust:                             # rank mode only: NC and TTC are the worst o
     max_lateral_offset_m: 2.5       # centre this close to the route centerline
     max_heading_diff_rad: 0.8       # heading this close to the route direction
     trigger: junction_or_queue      # only if its path enters a junction or runs into something standing; or always
-crossing:                           # rank mode only: post-encroachment time against crossing agents (the planner ranks by it)
-  enabled: true
+crossing:                           # rank mode only: post-encroachment time against crossing agents (where the planner ranks by it)
   min_angle_rad: 0.5                # headings this far apart at the conflict: crossing or merging, not following
   min_agent_speed_mps: 0.5          # slower agents are left to NC
 sim:

@@ -268,6 +268,7 @@ class HybridPlanner:
 
         robust = None if config.scorer.robust is None else {"robust": {"enabled": config.scorer.robust}}
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
+        self._ranks_crossing = config.ranking.crossing.weight > 0
         self.robust_scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config),
                                                     {"robust": {"enabled": True}}), mode="rank") \
             if config.scorer.robust_model_candidates else None
@@ -466,12 +467,13 @@ class HybridPlanner:
         sub = None
         if previous is not None:
             try:
-                sub = sub_scores(self.scorer.score(scene, cands, previous=previous, forecast=forecast))
+                sub = sub_scores(self.scorer.score(scene, cands, previous=previous, forecast=forecast,
+                                                    crossing=self._ranks_crossing))
             except Exception as exc:  # rank without EC's previous plan before giving up the gates
                 fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
         if sub is None:
             try:
-                sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast))
+                sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast, crossing=self._ranks_crossing))
             except Exception as exc:
                 fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
                 return {}, conf.copy()
@@ -547,7 +549,8 @@ class HybridPlanner:
         out = np.asarray(res.xyh, dtype=np.float64)
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:
-                check = sub_scores(self.scorer.score(scene, out[None], previous=previous, forecast=forecast))
+                check = sub_scores(self.scorer.score(scene, out[None], previous=previous, forecast=forecast,
+                                                      crossing=self._ranks_crossing))
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False

@@ -216,10 +216,9 @@ class RobustConfig(StrictModel):
 
 
 class CrossingConfig(StrictModel):
-    """Rank mode only: the post-encroachment time against crossing agents (`scoring/encroachment.py`)."""
+    """Rank mode only: the post-encroachment time against crossing agents (`scoring/encroachment.py`),
+    computed where a caller asks for it (`EPDMScorer.score(..., crossing=True)`)."""
 
-    enabled: bool = True
-    """False: `ScoreTable.crossing_gap_s` is None in rank mode too (the planner then ranks without it)."""
     min_angle_rad: float = Field(0.5, gt=0, le=3.141592653589793)
     """Ego and agent headings differ by more than this at the conflict: a crossing or merging path."""
     min_agent_speed_mps: float = Field(0.5, ge=0)

@@ -73,7 +73,7 @@ class ScoreTable:
     ec_available: bool = True
     crossing_gap_s: np.ndarray | None = None
     """Rank mode: (K,) post-encroachment time against crossing agents in s, inf without a conflict
-    (`scoring/encroachment.py`); None in eval mode or with `crossing.enabled` false."""
+    (`scoring/encroachment.py`); None unless `score(..., crossing=True)` asked for it."""
 
     def __len__(self) -> int:
         return len(self.epdms)
@@ -261,13 +261,17 @@ class EPDMScorer:
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,
-              forecast: AgentTracks | None = None) -> ScoreTable:
+              forecast: AgentTracks | None = None, crossing: bool = False) -> ScoreTable:
         """Score K plans (K, 8, 3) of box-centre poses in the ego frame at t0.
 
         `previous` is the plan made 0.5 s earlier, (8, 3) in this scene's ego frame, for EC;
         without it EC reads 1 and EPDMS leaves EC's weight out (`ScoreTable.ec_available`).
         `forecast` (rank mode): per-scene agent futures over the configured forecaster's (`context`).
+        `crossing` (rank mode): also give each plan's post-encroachment time against crossing agents
+        (`ScoreTable.crossing_gap_s`), for a caller that ranks by it.
         """
+        if crossing and self.mode != "rank":
+            raise ValueError("crossing gaps are a rank-mode input (mode='rank'), not an evaluation metric")
         plans = np.asarray(trajectories, dtype=np.float64)
         if plans.ndim == 2:
             plans = plans[None]
@@ -293,7 +297,7 @@ class EPDMScorer:
         epdms = np.where(valid, aggregate(metrics, self.config.weights, with_ec), 0.0)
         f = cand.flags
         gaps = None
-        if self.mode == "rank" and self.config.crossing.enabled:
+        if crossing:
             gaps = crossing_gaps_s(cand.states.xy_m, cand.states.heading_rad, ctx.ego_length_m, ctx.ego_width_m,
                                    ctx.tracks, self.config.crossing, cand.states.dt_s, cand.collisions.ignored_agents)
         return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),

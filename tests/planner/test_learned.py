@@ -46,9 +46,9 @@ def test_plan_ranks_with_the_models_scores_and_forecasts(learned_planner, monkey
     seen = {}
     real_score = learned_planner.scorer.score
 
-    def spy(scene_, plans, previous=None, forecast=None):
+    def spy(scene_, plans, previous=None, forecast=None, **kwargs):
         seen.setdefault("forecast", forecast)
-        return real_score(scene_, plans, previous=previous, forecast=forecast)
+        return real_score(scene_, plans, previous=previous, forecast=forecast, **kwargs)
 
     monkeypatch.setattr(learned_planner.scorer, "score", spy)
     result = learned_planner.plan(scene)

@@ -244,5 +244,6 @@ def test_plans_through_a_crossing_agents_path_rank_lower_by_the_factor():
     with_pet = planner.plan(scene)
     without = HybridPlanner.from_config(overrides=[*rule_half, "ranking.crossing.weight=0"]).plan(scene)
     pet = with_pet.sub_scores["PET"]
+    assert "PET" not in without.sub_scores                  # weight 0: the scorer is not asked for the gaps
     assert np.isfinite(pet).any() and (pet < planner.config.ranking.crossing.horizon_s).any()
     assert with_pet.ranking_scores == pytest.approx(without.ranking_scores * planner.config.ranking.crossing.factor(pet))

@@ -150,10 +150,10 @@ def test_scoring_that_fails_with_the_previous_plan_keeps_the_gates(monkeypatch):
     planner = HybridPlanner.from_config(overrides=["smoother.enabled=false"])
     real = planner.scorer.score
 
-    def fails_with_previous(scene, plans, previous=None, forecast=None):
+    def fails_with_previous(scene, plans, previous=None, forecast=None, **kwargs):
         if previous is not None:
             raise RuntimeError("forced")
-        return real(scene, plans, forecast=forecast)
+        return real(scene, plans, forecast=forecast, **kwargs)
 
     monkeypatch.setattr(planner.scorer, "score", fails_with_previous)
     scene = synthetic.stopped_car(distance_m=25.0, speed_mps=8.0)

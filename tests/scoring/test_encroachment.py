@@ -5,7 +5,7 @@ import pytest
 
 from hybridplan.data.synthetic import AgentSpec, straight_road
 from hybridplan.scene import AgentType
-from hybridplan.scoring import AgentTracks, EPDMScorer, load_scoring_config
+from hybridplan.scoring import AgentTracks, EPDMScorer
 from hybridplan.scoring.config import CrossingConfig
 from hybridplan.scoring.encroachment import crossing_gaps_s
 
@@ -65,14 +65,16 @@ def test_the_angle_threshold_decides_what_crosses():
     assert gaps(crossing_at(20.0, 1.0), min_angle_rad=1.6) == np.inf  # 90° is not above 1.6 rad
 
 
-def test_the_rank_scorer_reports_the_gap_and_the_eval_scorer_does_not():
+def test_the_rank_scorer_reports_the_gap_where_asked_and_the_eval_scorer_never():
     scene = straight_road(speed_mps=10.0, agents=[AgentSpec((20.0, -10.0), heading_rad=np.pi / 2, speed_mps=10.0)])
     plans = np.stack([constant_speed_plan(10.0), braking_plan(10.0, 4.0)])
-    rank = EPDMScorer(mode="rank").score(scene.observation(), plans)
+    scorer = EPDMScorer(mode="rank")
+    rank = scorer.score(scene.observation(), plans, crossing=True)
     assert rank.crossing_gap_s.shape == (2,)
     assert 0.0 < rank.crossing_gap_s[0] < 1.5                          # reaches x = 20 m 1 s after the agent
     assert rank.crossing_gap_s[1] == np.inf                            # stops 12.5 m on: never reaches it
     assert np.all(rank.nc == 1.0)                                      # no plan meets the forecast itself
+    assert scorer.score(scene.observation(), plans).crossing_gap_s is None     # not asked for
     assert EPDMScorer(mode="eval").score(scene, plans).crossing_gap_s is None
-    off = EPDMScorer(load_scoring_config(overrides=["crossing.enabled=false"]), mode="rank")
-    assert off.score(scene.observation(), plans).crossing_gap_s is None
+    with pytest.raises(ValueError, match="rank-mode"):
+        EPDMScorer(mode="eval").score(scene, plans, crossing=True)
