@@ -11,6 +11,9 @@ proposals:
   include_pdm: true         # rank the 15 PDM-Closed proposals beside the model's 20 candidates
   brake_decel_mps2: 3.0     # the always-present "brake in lane along the current heading" candidate, at least:
   brake_max_decel_mps2: 8.0 #   an ego braking harder at t0 keeps its deceleration, up to this
+  previous_plan: true       # where the caller passes the plan from 0.5 s earlier, rank it advanced one step, and
+  previous_blend_s: [1.5, 2.0, 2.5, 3.0, 4.0]  #   its simulated motion driven from the current state, the t0 difference
+                            #   fading over each of these times (EC; val: docs/RESULTS.md)
 plausibility:               # implausible plans rank last, whatever their scores
   max_backward_m: 1.0       #   a pose this far behind the t0 position along the t0 heading
   max_heading_step_rad: 1.5 #   a heading change this large between poses 0.5 s apart (a flip)

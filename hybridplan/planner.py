@@ -15,7 +15,8 @@ model's learned prediction of the same eval-mode sub-score (`learned.blend` λ; 
 and a rule score of 0 stays 0), the model's confidence, and the plausibility P_i (0 for a plan that
 drives backwards against the t0 heading or flips its heading; such plans always rank last). A
 "brake in lane along the current heading" candidate is always in the pool, so a plausible plan
-always exists.
+always exists; where the caller passes its plan from 0.5 s earlier, that plan's continuations join
+the pool (`continued_plan`, `continued_motion_plans`), so a plan consistent with it is on offer.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from hybridplan import metrics
 from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, FUTURE_TIMES_S, Scene, wrap_angle
 from hybridplan.scoring.forecast import along_track
+from hybridplan.sim.simulate import STEPS_PER_POSE, SimStart, SimulatedStates, sim_start_at
 
 GATES = tuple(m.name for m in metrics.GATES)
 WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
@@ -68,6 +70,20 @@ class ProposalStage(StrictModel):
     """Deceleration of the always-present "brake in lane along the current heading" candidate, at least:
     an ego already braking harder keeps its own deceleration, up to `brake_max_decel_mps2`."""
     brake_max_decel_mps2: float = Field(8.0, gt=0)
+    previous_plan: bool = True
+    """Where the caller passes the plan from 0.5 s earlier, rank it too, advanced by one step
+    (`continued_plan`): a candidate that keeps the plan where it is still good (temporal consistency, EC)."""
+    previous_blend_s: list[float] = Field(default_factory=lambda: [1.5, 2.0, 2.5, 3.0, 4.0])
+    """With `previous_plan`, also the previous plan's simulated motion driven from the current state
+    (`continued_motion_plans`), the difference at t0 fading over each of these times (s); [] for none.
+    Chosen on val (docs/RESULTS.md): these five pass EC more often than 2 s alone."""
+
+    @field_validator("previous_blend_s")
+    @classmethod
+    def _positive_blends(cls, blends: list[float]) -> list[float]:
+        if any(not np.isfinite(b) or b <= 0 for b in blends):
+            raise ValueError(f"proposals.previous_blend_s: every time must be > 0 s, got {blends}")
+        return blends
 
     @model_validator(mode="after")
     def _brake_range(self):
@@ -212,7 +228,7 @@ class PlanResult:
     anchors_xyh: np.ndarray
     """(M, 8, 3) the anchor each candidate started from (equal to the candidate for PDM proposals)."""
     anchor_source: tuple[str, ...]
-    """Per candidate: static / a dynamic head name / pdm_closed / constant_velocity / brake."""
+    """Per candidate: static / a dynamic head name / pdm_closed / constant_velocity / brake / previous."""
     model_scores: np.ndarray
     sub_scores: dict[str, np.ndarray]
     """The rank-mode rule scores per metric (M,)."""
@@ -308,16 +324,17 @@ class HybridPlanner:
         fallbacks: list[list[str]] = [[] for _ in scenes]
         # the PDM-Closed proposals first, so the model's head call scores them beside its own modes
         rule, rule_ms, extra = [None] * len(scenes), [0.0] * len(scenes), None
-        rule_tracks = [None] * len(scenes)
-        if self.policy is not None and self.config.proposals.include_pdm:
-            for k, obs in enumerate(observations):
-                t = time.perf_counter()
+        rule_tracks, continued = [None] * len(scenes), [None] * len(scenes)
+        for k, obs in enumerate(observations):
+            t = time.perf_counter()
+            continued[k] = self._continued(obs, previous[k][0], fallbacks[k])
+            if self.policy is not None and self.config.proposals.include_pdm:
                 rule[k] = self._fallback_proposals(obs, fallbacks[k])
                 if rule[k][1] == "pdm_closed":  # the rank context is built: the model reuses its forecasts
                     rule_tracks[k] = self._model_rule_tracks(obs)
-                rule_ms[k] = (time.perf_counter() - t) * 1e3
-            extra = [np.concatenate([r[0], self._brake(obs)[None]])
-                     for r, obs in zip(rule, observations)]
+            rule_ms[k] = (time.perf_counter() - t) * 1e3
+        if self.policy is not None and self.config.proposals.include_pdm:
+            extra = [np.concatenate([r[0], self._brake(obs)[None], c]) for r, obs, c in zip(rule, observations, continued)]
         t0 = time.perf_counter()
         model_pass, model_failure = None, None
         if self.policy is not None:
@@ -342,18 +359,19 @@ class HybridPlanner:
             fallbacks[k][:0] = notes
             props = model_pass.proposals[k] if model_pass is not None else None
             learned = None if model_pass is None else _LearnedScorer(model_pass, k, fallbacks[k])
-            results.append(self._finish(obs, props, learned, fallbacks[k], model_ms, prev, rule[k], rule_ms[k]))
+            results.append(self._finish(obs, props, learned, fallbacks[k], model_ms, prev, continued[k], rule[k],
+                                        rule_ms[k]))
         return results
 
     def _finish(self, scene: Scene, props, learned: "_LearnedScorer | None", fallbacks: list[str], model_ms: float,
-                previous: np.ndarray | None, rule: tuple[np.ndarray, str] | None = None,
+                previous: np.ndarray | None, continued: np.ndarray, rule: tuple[np.ndarray, str] | None = None,
                 rule_ms: float = 0.0) -> PlanResult:
         timings = {"model": model_ms}
         # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane; the
         #    model's learned sub-scores of every candidate (on the scene it already encoded)
         t = time.perf_counter()
         forecast = self._learned_forecast(scene, props, fallbacks)
-        pool = self._candidates(scene, props, fallbacks, rule)
+        pool = self._candidates(scene, props, fallbacks, continued, rule)
         learned_scores = None
         if (learned is not None and pool.source == "model" and props.subscores is not None
                 and self.config.learned.blend):
@@ -411,9 +429,10 @@ class HybridPlanner:
             fallbacks.append(f"learned_forecast_unusable: {exc}; rule forecasts used")
             return None
 
-    def _candidates(self, scene: Scene, props, fallbacks: list[str], rule: tuple[np.ndarray, str] | None = None
-                    ) -> _Candidates:
-        """The pool; `rule`: the PDM-Closed proposals when already computed (else computed here if needed)."""
+    def _candidates(self, scene: Scene, props, fallbacks: list[str], continued: np.ndarray,
+                    rule: tuple[np.ndarray, str] | None = None) -> _Candidates:
+        """The pool: the model's modes, the PDM-Closed proposals (`rule` when already computed, else
+        computed here if needed), braking in lane and the previous plan's continuations (`_continued`)."""
         if props is not None and _finite(props.trajectories_xyh):
             cands, anchors, labels, conf = (props.trajectories_xyh, props.anchors_xyh, tuple(props.anchor_source),
                                             np.asarray(props.scores, dtype=np.float64))
@@ -427,11 +446,31 @@ class HybridPlanner:
                 fallbacks.append("model_output_not_finite")
             cands, source = rule or self._fallback_proposals(scene, fallbacks)
             anchors, labels, conf, n_model = cands, (source,) * len(cands), np.zeros(len(cands)), 0
-        brake = self._brake(scene)[None]
-        return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), brake]),
-                           anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), brake]),
-                           labels=labels + ("brake",), confidence=np.concatenate([conf, [0.0]]), source=source,
-                           from_model=np.arange(len(labels) + 1) < n_model)
+        tail = np.concatenate([self._brake(scene)[None], continued])
+        tail_labels = ("brake",) + ("previous",) * (len(tail) - 1)
+        return _Candidates(plans_xyh=np.concatenate([np.asarray(cands, dtype=np.float64), tail]),
+                           anchors_xyh=np.concatenate([np.asarray(anchors, dtype=np.float64), tail]),
+                           labels=labels + tail_labels, confidence=np.concatenate([conf, np.zeros(len(tail))]),
+                           source=source, from_model=np.arange(len(labels) + len(tail)) < n_model)
+
+    def _continued(self, scene: Scene, previous: np.ndarray | None, fallbacks: list[str]) -> np.ndarray:
+        """The previous plan's continuations (P, 8, 3): advanced by one step, and its simulated motion
+        from the current state; none (0, 8, 3) without a previous plan or `proposals.previous_plan`."""
+        cfg = self.config.proposals
+        none = np.empty((0, len(FUTURE_TIMES_S), 3))
+        if previous is None or not cfg.previous_plan:
+            return none
+        plans = continued_plan(previous)[None]
+        if cfg.previous_blend_s:
+            try:
+                run, start = self.scorer.previous_run(scene, previous), sim_start_at(scene.ego, -1)
+                plans = np.concatenate([plans, continued_motion_plans(run, start, cfg.previous_blend_s)])
+            except Exception as exc:
+                fallbacks.append(f"previous_motion_failed: {type(exc).__name__}: {exc}; its poses continued alone")
+        if not np.all(np.isfinite(plans)):
+            fallbacks.append("previous_continuation_not_finite: dropped")
+            return none
+        return plans
 
     def _brake(self, scene: Scene) -> np.ndarray:
         """The brake candidate: `brake_decel_mps2`, or the ego's own deceleration where it brakes harder."""
@@ -629,6 +668,44 @@ def brake_in_lane_plan(scene: Scene, decel_mps2: float) -> np.ndarray:
     """Brake at `decel_mps2` to a stop along the t0 heading: (8, 3) poses (always plausible)."""
     dist, _ = along_track(np.array([max(0.0, scene.ego.speed_mps)]), np.array([-decel_mps2]), np.inf, FUTURE_TIMES_S)
     return _along_t0_heading(scene, dist[0])
+
+
+def continued_plan(previous_xyh: np.ndarray) -> np.ndarray:
+    """The plan from 0.5 s earlier, in this scene's ego frame (its poses lie 0 .. 3.5 s from now),
+    advanced by one step: (8, 3) poses, its own at 0.5 .. 3.5 s and one at 4 s that repeats its last
+    step turned by its last heading change (constant speed and yaw rate)."""
+    p = np.asarray(previous_xyh, dtype=np.float64)
+    turn = float(wrap_angle(p[-1, 2] - p[-2, 2]))
+    c, s = np.cos(turn), np.sin(turn)
+    dx, dy = p[-1, :2] - p[-2, :2]
+    last = np.array([p[-1, 0] + c * dx - s * dy, p[-1, 1] + s * dx + c * dy, p[-1, 2] + turn])
+    return np.vstack([p[1:], last])
+
+
+def continued_motion_plans(previous_run: SimulatedStates, start: SimStart, blends_s: Sequence[float]) -> np.ndarray:
+    """The previous plan's simulated motion from 0.5 s on (its acceleration and heading rate, 0.1 s
+    steps; the last ones held to 4 s) driven from the current `start`, the difference to the start's
+    acceleration and yaw rate fading linearly over each blend time: (B, 8, 3) poses. EC compares a
+    plan's simulated acceleration and heading features with exactly that run's, so tracking such a
+    plan starts where the ego is and joins the previous motion without a jump. Euler steps, speed
+    clamped at 0 (s_k = max(0, s_k-1 + a_k dt), in closed form: the running minimum of the unclamped sums)."""
+    dt = previous_run.dt_s
+    n = STEPS_PER_POSE * len(FUTURE_TIMES_S)
+    accel = previous_run.accel_mps2[0, STEPS_PER_POSE:-1]
+    rate = np.diff(np.unwrap(previous_run.heading_rad[0, STEPS_PER_POSE:])) / dt
+    accel = np.concatenate([accel, np.full(n - len(accel), accel[-1])])
+    rate = np.concatenate([rate, np.full(n - len(rate), rate[-1])])
+    fade = np.clip(1.0 - np.arange(n)[None] * dt / np.asarray(blends_s, dtype=np.float64)[:, None], 0.0, 1.0)
+    accel = accel + (start.accel_mps2 - accel[0]) * fade                    # (B, n)
+    rate = rate + (start.yaw_rate_radps - rate[0]) * fade
+    unclamped = start.speed_mps + np.cumsum(accel * dt, axis=1)
+    speed = unclamped - np.minimum(0.0, np.minimum.accumulate(unclamped, axis=1))
+    heading = start.heading_rad + np.cumsum(rate * dt, axis=1)
+    step = speed * dt
+    xy = np.asarray(start.xy_m, dtype=np.float64) + np.cumsum(
+        np.stack([step * np.cos(heading), step * np.sin(heading)], axis=-1), axis=1)
+    at = slice(STEPS_PER_POSE - 1, None, STEPS_PER_POSE)
+    return np.concatenate([xy[:, at], heading[:, at, None]], axis=-1)
 
 
 def plausible_plans(plans_xyh: np.ndarray, scene: Scene, cfg: PlausibilityStage) -> np.ndarray:

@@ -460,7 +460,14 @@ class EPDMScorer:
         prev = np.asarray(previous, dtype=np.float64).reshape(1, len(FUTURE_TIMES_S), 3)
         if not np.all(np.isfinite(prev)) or np.any(np.abs(prev) >= MAX_ABS_COORD_M):
             return np.ones(k), False
-        if ctx.previous_plan is None or not np.array_equal(ctx.previous_plan[0], prev[0]):
-            ctx.previous_plan = (prev[0].copy(), simulate_plans(prev, sim_start_at(scene.ego, -2),
-                                                                ctx.ego_length_m, self.config.sim))
-        return two_frame_comfort(states, ctx.previous_plan[1], self.config.extended_comfort), True
+        return two_frame_comfort(states, self.previous_run(scene, prev[0], ctx), self.config.extended_comfort), True
+
+    def previous_run(self, scene: Scene, previous: np.ndarray, ctx: SceneContext | None = None) -> SimulatedStates:
+        """The previous plan (8, 3), this scene's ego frame, simulated from the recorded state 0.5 s
+        earlier (history index -2), as EC compares it: once per scene and plan (kept in the context)."""
+        ctx = ctx or self.context(scene)
+        prev = np.asarray(previous, dtype=np.float64)
+        if ctx.previous_plan is None or not np.array_equal(ctx.previous_plan[0], prev):
+            ctx.previous_plan = (prev.copy(), simulate_plans(prev[None], sim_start_at(scene.ego, -2),
+                                                             ctx.ego_length_m, self.config.sim))
+        return ctx.previous_plan[1]

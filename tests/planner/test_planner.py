@@ -166,6 +166,7 @@ def test_stages_can_be_switched_off():
 @pytest.mark.parametrize("override, key", [
     ("ranking.foo=1", "ranking.foo"), ("ranking.EP=-1", "ranking.EP"),
     ("model.denoising_steps=9", "model.denoising_steps"), ("smoother.enabled=maybe", "smoother.enabled"),
+    ("proposals.previous_blend_s=[2.0, 0.0]", "proposals.previous_blend_s"),
 ])
 def test_config_errors_name_the_key(override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
