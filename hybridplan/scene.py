@@ -462,6 +462,14 @@ class Scene:
         """The scene as a planner may see it: ground truth removed."""
         return replace(self, truth=None)
 
+    def from_frame_of(self, earlier: "Scene", xyh: np.ndarray) -> np.ndarray:
+        """Poses (N, 3) given in `earlier`'s ego frame, in this scene's ego frame: the plan made for the
+        sample 0.5 s before, as `HybridPlanner.plan(scene, previous_xyh=...)` takes it."""
+        xyh = np.asarray(xyh, dtype=np.float64)
+        xy = self.frame.to_ego(earlier.frame.to_source(xyh[:, :2]))
+        heading = self.frame.heading_to_ego(earlier.frame.heading_to_source(xyh[:, 2]))
+        return np.column_stack([xy, heading])
+
     def recorded_agents(self) -> tuple[Agents, AgentFutures]:
         """Every recorded object of the horizon (observed agents, then the truth's other agents) and
         their futures, rows aligned: what evaluation scores against."""

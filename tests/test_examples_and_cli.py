@@ -20,6 +20,7 @@ def _run(args, cwd=ROOT, timeout=600):
     ("examples/plan_one_scene.py", ["--index", "3"]),
     ("examples/tune_weights.py", ["--scenes", "3"]),
     ("examples/evaluate.py", ["--samples", "4"]),
+    ("examples/replan.py", ["--steps", "3"]),
 ])
 def test_examples_run(script, args, tmp_path, data_dir):
     extra = ["--out", str(tmp_path / "plan.png")] if "plan_one" in script else []
@@ -27,6 +28,10 @@ def test_examples_run(script, args, tmp_path, data_dir):
     assert proc.returncode == 0, proc.stderr[-3000:]
     if extra:
         assert (tmp_path / "plan.png").stat().st_size > 10_000
+    if "replan" in script:   # the first step has no previous plan, the next ones do
+        lines = proc.stdout.strip().splitlines()
+        assert len(lines) == 3 and "(no previous plan)" in lines[0]
+        assert not any("(no previous plan)" in line for line in lines[1:])
 
 
 def test_plot_scene_and_plan_commands(tmp_path, data_dir):

@@ -80,13 +80,6 @@ def evenly_spread(rows: Sequence[SampleRow], max_samples: int | None) -> list[Sa
     return [rows[i] for i in idx]
 
 
-def to_current_frame(prev: Scene, scene: Scene, traj_xyh: np.ndarray) -> np.ndarray:
-    """A plan made in `prev`'s ego frame, expressed in `scene`'s ego frame."""
-    xy = scene.frame.to_ego(prev.frame.to_source(traj_xyh[:, :2]))
-    heading = scene.frame.heading_to_ego(prev.frame.heading_to_source(traj_xyh[:, 2]))
-    return np.column_stack([xy, heading])
-
-
 class _Worker:
     """Holds the planners, scorer and cache of one process."""
 
@@ -106,7 +99,7 @@ class _Worker:
         scene = self.cache.scene(row)
         prev = self.cache.previous(scene)
         truth = scene.require_truth()
-        human_prev = None if prev is None else to_current_frame(prev, scene, prev.require_truth().ego_future_xyh)
+        human_prev = None if prev is None else scene.from_frame_of(prev, prev.require_truth().ego_future_xyh)
         human = self._score(scene, truth.ego_future_xyh, human_prev)
         out = []
         for planner in self.planners:
@@ -116,7 +109,7 @@ class _Worker:
             if prev is not None:  # the plan made 0.5 s earlier, for EC (and as input to planners that use it)
                 try:
                     prev_view = prev if planner.reads_truth else prev.observation()
-                    previous = to_current_frame(prev, scene, np.asarray(planner.plan(prev_view), dtype=np.float64))
+                    previous = scene.from_frame_of(prev, planner.plan(prev_view))
                 except Exception as exc:
                     error = f"previous plan: {type(exc).__name__}: {exc}"
             t = time.perf_counter()

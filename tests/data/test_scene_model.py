@@ -21,6 +21,19 @@ def test_frame_round_trip():
     assert frame.heading_to_ego(0.7 + 0.1) == pytest.approx(0.1)
 
 
+def test_a_plan_from_an_earlier_frame_is_moved_into_this_one():
+    from dataclasses import replace
+
+    from hybridplan.data import synthetic
+
+    earlier = synthetic.straight_road()
+    earlier = replace(earlier, frame=Frame(np.array([100.0, 50.0]), 0.0))
+    now = replace(earlier, frame=Frame(np.array([105.0, 50.0]), np.pi / 2))   # 5 m on, turned left
+    moved = now.from_frame_of(earlier, np.array([[10.0, 0.0, 0.0], [5.0, 0.0, np.pi / 2]]))
+    # 10 m ahead in the earlier frame is 5 m ahead of the new origin along the old x: to the new right
+    np.testing.assert_allclose(moved, [[0.0, -5.0, -np.pi / 2], [0.0, 0.0, 0.0]], atol=1e-12)
+
+
 def test_wrap_angle():
     np.testing.assert_allclose(wrap_angle([np.pi * 3, -np.pi * 1.5, 0.25]), [-np.pi, np.pi / 2, 0.25])
 

@@ -54,7 +54,6 @@ def test_ray_backend_matches_local(three_files, tmp_path):
 
 def test_human_row_is_the_scorer_on_recorded_futures(three_files, tmp_path):
     from hybridplan.config import CONFIG_DIR, load_config
-    from hybridplan.eval.runner import to_current_frame
     from hybridplan.scoring import EPDMScorer, ScoringConfig
 
     cache = open_data(three_files, tmp_path)
@@ -64,7 +63,7 @@ def test_human_row_is_the_scorer_on_recorded_futures(three_files, tmp_path):
     for row, res in zip(rows, per_sample):
         scene = cache.scene(row)
         prev = cache.previous(scene)
-        previous = to_current_frame(prev, scene, prev.truth.ego_future_xyh)
+        previous = scene.from_frame_of(prev, prev.truth.ego_future_xyh)
         direct = scorer.score(scene, scene.truth.ego_future_xyh[None], previous=previous).row(0)
         for m in ("nc", "dac", "ddc", "ep", "ttc", "lk", "hc", "ec", "epdms"):
             assert res[m.upper()] == pytest.approx(direct[m])
