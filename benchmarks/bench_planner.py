@@ -40,7 +40,7 @@ def main() -> int:
     planner = HybridPlanner.from_config(args.config)          # sets its torch threads (1 by default)
     pdm = PDMClosedPlanner(planner.scorer.config)
     first = planner.plan(scenes[0])
-    for _ in range(2):  # the network is traced on the second call of each input shape (with a previous plan: more candidates)
+    for _ in range(2):  # traced on the second call of each input shape (a previous plan adds candidates)
         planner.plan(scenes[0], previous_xyh=_moved_back(scenes[0], first.trajectory_xyh))
     pdm.plan(scenes[0])
     rows, pdm_ms, skipped, with_previous_ms = [], [], 0, []
@@ -70,7 +70,8 @@ def main() -> int:
     out = {"scenes": len(scenes), "plan_ms_median": round(stats["plan"]["median_ms"], 2),
            "plan_ms_p95": round(stats["plan"]["p95_ms"], 2),
            "plan_with_previous_ms_median": round(float(np.median(with_previous_ms)), 2),
-           "plan_with_previous_ms_p95": round(float(np.percentile(with_previous_ms, 95)), 2), "pdm_closed_ms_median": round(float(np.median(pdm_ms)), 2),
+           "plan_with_previous_ms_p95": round(float(np.percentile(with_previous_ms, 95)), 2),
+           "pdm_closed_ms_median": round(float(np.median(pdm_ms)), 2),
            "pdm_closed_ms_p95": round(float(np.percentile(pdm_ms, 95)), 2), "smoothing_skipped": skipped,
            "stages": {k: {m: round(x, 2) for m, x in v.items()} for k, v in stats.items() if k != "plan"}}
     print(json.dumps(out))

@@ -322,7 +322,8 @@ class HybridPlanner:
         previous = [_previous_plan(p) for p in (previous_xyh if previous_xyh is not None else [None] * len(scenes))]
         observations = [s.observation() for s in scenes]
         fallbacks: list[list[str]] = [[] for _ in scenes]
-        # the PDM-Closed proposals first, so the model's head call scores them beside its own modes
+        # the PDM-Closed proposals and the previous plan's continuations first, so the model's head call
+        # scores them beside its own modes
         rule, rule_ms, extra = [None] * len(scenes), [0.0] * len(scenes), None
         rule_tracks, continued = [None] * len(scenes), [None] * len(scenes)
         for k, obs in enumerate(observations):
@@ -334,7 +335,8 @@ class HybridPlanner:
                     rule_tracks[k] = self._model_rule_tracks(obs)
             rule_ms[k] = (time.perf_counter() - t) * 1e3
         if self.policy is not None and self.config.proposals.include_pdm:
-            extra = [np.concatenate([r[0], self._brake(obs)[None], c]) for r, obs, c in zip(rule, observations, continued)]
+            extra = [np.concatenate([r[0], self._brake(obs)[None], c])
+                     for r, obs, c in zip(rule, observations, continued)]
         t0 = time.perf_counter()
         model_pass, model_failure = None, None
         if self.policy is not None:
@@ -367,8 +369,9 @@ class HybridPlanner:
                 previous: np.ndarray | None, continued: np.ndarray, rule: tuple[np.ndarray, str] | None = None,
                 rule_ms: float = 0.0) -> PlanResult:
         timings = {"model": model_ms}
-        # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane; the
-        #    model's learned sub-scores of every candidate (on the scene it already encoded)
+        # 1. the candidate pool: model (+ PDM-Closed) or fallback proposals, plus braking in lane and the
+        #    previous plan's continuations; the model's learned sub-scores of every candidate (on the
+        #    scene it already encoded)
         t = time.perf_counter()
         forecast = self._learned_forecast(scene, props, fallbacks)
         pool = self._candidates(scene, props, fallbacks, continued, rule)
