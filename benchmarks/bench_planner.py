@@ -7,13 +7,15 @@ stages, smoothing_skipped: plans whose raw winner needed no smoothing). These pl
 so EC passes and more winners skip the smoother than in closed-loop replanning (`hybridplan eval` counts
 them). Each scene is then planned again as when replanning, with a previous plan (its own first plan moved
 0.5 s back: the t0 pose and its first seven poses), so EC is ranked and the previous plan's continuations
-join the pool (plan_with_previous_ms_median / _p95).
+join the pool (plan_with_previous_ms_median / _p95); a deep copy of the scene, so nothing the first plan
+built for it is reused.
 Target (issue #14): plan() median ≤ 10 ms, p95 ≤ 20 ms on an idle machine, 1 torch thread.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -49,9 +51,9 @@ def main() -> int:
         res = planner.plan(scene)
         rows.append({**res.timings_ms, "plan": (time.perf_counter() - t) * 1e3})
         skipped += any(f.startswith("smoothing_skipped") for f in res.fallbacks)
-        previous = _moved_back(scene, res.trajectory_xyh)
+        previous, fresh = _moved_back(scene, res.trajectory_xyh), copy.deepcopy(scene)  # no cached context
         t = time.perf_counter()
-        planner.plan(scene, previous_xyh=previous)
+        planner.plan(fresh, previous_xyh=previous)
         with_previous_ms.append((time.perf_counter() - t) * 1e3)
         t = time.perf_counter()
         pdm.plan(scene)
