@@ -25,7 +25,10 @@ features:
     points_per_polyline: 10
     polyline_max_length_m: 30.0
 forecast:
+  base: constant_velocity
   enabled: true
+  head_epochs: 0
+  head_lr: 0.001
   layers: 1
   median_weight: 1.0
   modes: 6
