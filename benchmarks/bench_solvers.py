@@ -5,8 +5,9 @@ N(0, 0.3 m) noise on x and y (seeds fixed), go through, one thread, over ALL cal
 requests whose recorded a₀ lies outside the comfort bound included):
 
 - the smoother on OSQP and on DAQP (each one persistent `KinematicSmoother`, warm across the
-  sequence) and the CasADi `BicycleRefiner` (built once, warm), interleaved in blocks of 25
-  inputs, so the ratios come from the same minutes of a shared machine; then the first 100
+  sequence), OSQP again with every pass handed to the solver (``closed_form=False``: no pass taken
+  as the unconstrained optimum, ``osqp_solver_only``) and the CasADi `BicycleRefiner` (built once,
+  warm), interleaved in blocks of 25 inputs, so the ratios come from the same minutes of a shared machine; then the first 100
   inputs again alternating solver by solver on every input, so each call finds its caches
   filled by the others, as in `plan()` (``*_alternating``);
 - each qpsolvers back end (a fresh solver per call, so cold only), one after the other;
@@ -128,6 +129,7 @@ def main() -> None:
 
     # interleaved in blocks of `--block` inputs: OSQP, DAQP, CasADi, next block
     direct = {name: KinematicSmoother(SmootherConfig(backend=name)) for name in ("osqp", "daqp")}
+    direct["osqp_solver_only"] = KinematicSmoother(SmootherConfig(backend="osqp", closed_form=False))
     refiner = BicycleRefiner()
     results = {name: [] for name in direct}
     casadi_wall, casadi_ok = [], []
@@ -141,10 +143,10 @@ def main() -> None:
             casadi_wall.append(time.perf_counter() - start)
     # the same, alternating on every input: each solver finds the caches filled by the others (as
     # in plan(), where the model and the scorer run between two smoother calls)
-    alternating = {name: [] for name in direct}
+    alternating = {name: [] for name in ("osqp", "daqp")}
     for _, _, noisy, ego, _ in samples[:args.alternate]:
-        for name, smoother in direct.items():
-            alternating[name].append(smoother.smooth(noisy, ego).wall_time_s)
+        for name in alternating:
+            alternating[name].append(direct[name].smooth(noisy, ego).wall_time_s)
         refiner.refine(noisy, ego)
     with_history = KinematicSmoother(SmootherConfig(backend="osqp"))
     history_results = [with_history.smooth(noisy, InitialState(ego.speed_mps, ego.accel_mps2, 0.0, history))
@@ -161,6 +163,7 @@ def main() -> None:
             "call_ms_median": call[0], "call_ms_p95": call[1], "solve_ms_median": solve[0], "solve_ms_p95": solve[1],
             "iterations_median": float(np.median([r.iterations for r in res])),
             "passes_mean": float(np.mean([r.passes for r in res])),
+            "closed_form_pass_fraction": float(sum(r.closed_form_passes for r in res) / sum(r.passes for r in res)),
             "violations_after_feasible": float(np.mean(~ok[feasible])),
             "raw_returned": int(sum(np.array_equal(r.xyh, s[2]) for r, s in zip(res, samples))),
             "solved": float(np.mean([r.success for r in res])),
@@ -178,10 +181,10 @@ def main() -> None:
     print(f"solvers benchmark: {len(samples)} human futures + N(0, {NOISE_M} m) noise, {args.files} files loaded "
           f"in {t_load:.1f} s; {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, one thread; "
           f"{int(np.sum(~feasible))} requests with a0 outside the comfort bound")
-    print(f"{'back end':<14}{'mode':<22}{'call ms':>9}{'p95':>9}{'solve ms':>10}{'p95':>9}{'iters':>7}"
+    print(f"{'back end':<18}{'mode':<22}{'call ms':>9}{'p95':>9}{'solve ms':>10}{'p95':>9}{'iters':>7}"
           f"{'viol.':>8}")
     for name, mode, c_med, c_p95, s_med, s_p95, it, viol in rows:
-        print(f"{name:<14}{mode:<22}{c_med:>9.3f}{c_p95:>9.3f}{s_med:>10.3f}{s_p95:>9.3f}{it:>7.0f}{viol:>8.4f}")
+        print(f"{name:<18}{mode:<22}{c_med:>9.3f}{c_p95:>9.3f}{s_med:>10.3f}{s_p95:>9.3f}{it:>7.0f}{viol:>8.4f}")
     passes = np.bincount([r.passes for r in osqp])
     print(f"osqp passes per call: { {p: int(c) for p, c in enumerate(passes) if c} }; comfort violations: before "
           f"{np.mean(before):.3f}, after (feasible, osqp) {stats['osqp']['violations_after_feasible']:.4f}; with the "
@@ -191,6 +194,8 @@ def main() -> None:
     noise_dev = [np.max(np.hypot(*(s[2][:, :2] - s[1][:, :2]).T)) for s in samples]
     print(f"max distance to the clean human future: noisy input median {np.median(noise_dev):.3f} m, smoothed "
           f"(osqp) median {np.median(deviation):.3f} m")
+    print("passes taken in closed form (no row binds): "
+          + ", ".join(f"{name} {stats[name]['closed_form_pass_fraction']:.3f}" for name in stats))
     print(f"alternating on every input (first {args.alternate}): osqp {ms(alternating['osqp'])[0]:.3f} ms, "
           f"daqp {ms(alternating['daqp'])[0]:.3f} ms median per call")
     print(f"objective gap to OSQP (median relative): {objective_gap}")
@@ -199,6 +204,9 @@ def main() -> None:
         "osqp_call_ms_median": stats["osqp"]["call_ms_median"],
         "osqp_call_ms_p95": stats["osqp"]["call_ms_p95"],
         "osqp_solve_ms_median": stats["osqp"]["solve_ms_median"],
+        "osqp_solver_only_call_ms_median": stats["osqp_solver_only"]["call_ms_median"],
+        "osqp_solver_only_call_ms_p95": stats["osqp_solver_only"]["call_ms_p95"],
+        "closed_form_pass_fraction": stats["osqp"]["closed_form_pass_fraction"],
         "daqp_call_ms_median": stats["daqp"]["call_ms_median"],
         "daqp_call_ms_p95": stats["daqp"]["call_ms_p95"],
         "osqp_call_ms_median_alternating": ms(alternating["osqp"])[0],

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solvers.config import DaqpSettings, OsqpSettings
-from solvers.problem import LAT, LON, ComfortQP
+from solvers.problem import ComfortQP
 from solvers.qp import OsqpWorkspace, QPStatus, solve_qp_qpsolvers, tolerance_settings, upper_triangle
 
 __all__ = ["BackendSolution", "OsqpBackend", "DaqpBackend", "QpsolversBackend", "make_backend"]
@@ -36,15 +36,6 @@ class BackendSolution:
     """-1 where the back end does not report them."""
     solve_time_s: float
     """The solver's own time (OSQP: update and solve; DAQP: solve; qpsolvers: its call)."""
-
-
-def _accel(qp: ComfortQP, x: np.ndarray) -> np.ndarray:
-    """(K, 2) accelerations from the condensed variables (the first n of `x`)."""
-    accel = np.zeros((qp.k, 2))
-    cols = qp.condensed_cols
-    accel[qp.free[LON], 0] = x[cols[LON]]
-    accel[qp.free[LAT], 1] = x[cols[LAT]]
-    return accel
 
 
 class OsqpBackend:
@@ -68,7 +59,7 @@ class OsqpBackend:
         else:
             self._workspace.update(q=self._q, l=lower, u=upper)
         res = self._workspace.solve(keep_unsolved=True)
-        accel = None if res.x is None else _accel(self._qp, res.x)
+        accel = None if res.x is None else self._qp.accel_of(res.x)
         return BackendSolution(accel, res.status, res.iterations, res.solve_time_s)
 
 
@@ -113,7 +104,7 @@ class DaqpBackend:
         accel = None
         x = np.asarray(x, dtype=np.float64)
         if flag > 0 and np.all(np.isfinite(x)):
-            accel = _accel(self._qp, x)
+            accel = self._qp.accel_of(x)
         else:
             self._model = None  # a failed solve leaves a working set not worth keeping
         return BackendSolution(accel, status, int(info["iterations"]), float(info["solve_time"]))
@@ -142,7 +133,7 @@ class QpsolversBackend:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # qpsolvers warns on every unsolved problem
             res = solve_qp_qpsolvers(qp.slack_P, self._q, qp.slack_A, lower, upper, self._solver, **self._settings)
-        accel = None if res.x is None else _accel(qp, res.x)
+        accel = None if res.x is None else qp.accel_of(res.x)
         return BackendSolution(accel, res.status, res.iterations, time.perf_counter() - start)
 
 

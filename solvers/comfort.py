@@ -178,9 +178,13 @@ def series_from_raw(ops: ComfortOperators, lon_raw: np.ndarray, lat_raw: np.ndar
     """`comfort_series` from the raw body accelerations and the unwrapped heading (no checks),
     as one (N, 7) array: the columns of `SERIES`, then the jerk filter of the lateral
     acceleration (not a metric; the smoother bounds it)."""
+    raw = np.empty((len(lon_raw), 3))
+    raw[:, 0], raw[:, 1] = lon_raw, lat_raw
+    raw[:, 2] = np.hypot(lon_raw, lat_raw)
     out = np.empty((len(lon_raw), 7))
-    out[:, :3] = ops.accel_smooth @ np.column_stack([lon_raw, lat_raw, np.hypot(lon_raw, lat_raw)])
-    out[:, [3, 6, 2]] = ops.jerk @ out[:, :3]
+    out[:, :3] = ops.accel_smooth @ raw
+    jerk = ops.jerk @ out[:, :3]
+    out[:, 3], out[:, 6], out[:, 2] = jerk[:, 0], jerk[:, 1], jerk[:, 2]
     out[:, 4] = ops.yaw_rate @ unwrapped_heading_rad
     out[:, 5] = ops.yaw_accel @ unwrapped_heading_rad
     return out

@@ -163,6 +163,10 @@ class SmootherConfig(_SolverSchema):
     relinearised around the previous pass and with the rows tightened where the check failed."""
     tighten: float = Field(0.9, gt=0, lt=1)
     """A failing row's bound is scaled by tighten × bound / value of the failing metric."""
+    closed_form: bool = True
+    """Before calling the back end, a pass takes the QP's unconstrained optimum where it meets every
+    row (`ComfortQP.closed_form`: then it is the exact optimum, and no solver needs to run); False
+    hands every pass to the back end."""
     backend: Backend = "osqp"
     """One of `BACKENDS`: "osqp" / "daqp" (direct, persistent, warm-started) or a qpsolvers
     solver ("clarabel", "proxqp", "piqp", "qpsolvers:osqp", ...)."""

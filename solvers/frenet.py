@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solvers.problem import LAT, LON
+from solvers.trajectory import two_columns
 
 __all__ = ["BaseFit", "Frame", "Composition"]
 
@@ -74,8 +75,8 @@ class Composition:
     def world(self, frame: "Frame", frame_vectors: np.ndarray) -> np.ndarray:
         """(K, 2) vectors given in the frame's axes, in the start frame."""
         c, s = frame.cos, frame.sin
-        return np.column_stack([frame_vectors[:, 0] * c - frame_vectors[:, 1] * s,
-                                frame_vectors[:, 0] * s + frame_vectors[:, 1] * c])
+        return two_columns(frame_vectors[:, 0] * c - frame_vectors[:, 1] * s,
+                           frame_vectors[:, 0] * s + frame_vectors[:, 1] * c)
 
 
 class BaseFit:
@@ -104,8 +105,8 @@ class BaseFit:
     def frame(self, ref_xy: np.ndarray, ref_heading: np.ndarray, speed_mps: float, accel_mps2: float) -> Frame:
         """The base and its frame for a reference (start frame) and the initial speed and
         longitudinal acceleration."""
-        acc = np.column_stack([self._lon_ref @ ref_xy[:, 0] + self._lon_v0 * speed_mps + self._lon_a0 * accel_mps2,
-                               self._lat @ ref_xy[:, 1]])
+        acc = two_columns(self._lon_ref @ ref_xy[:, 0] + self._lon_v0 * speed_mps + self._lon_a0 * accel_mps2,
+                          self._lat @ ref_xy[:, 1])
         xy = self._pos_map @ acc
         xy[:, 0] += self._t * speed_mps
         vel = self._vel_map @ acc
@@ -126,8 +127,8 @@ class BaseFit:
         return Frame(xy=xy, vel=vel, acc=acc, heading=heading, cos=c, sin=s, rate=rate,
                      rate2=self._gradient @ rate, v_lon=c * vel[:, 0] + s * vel[:, 1],
                      v_lat=c * vel[:, 1] - s * vel[:, 0],
-                     acc_frame=np.column_stack([c * acc[:, 0] + s * acc[:, 1], c * acc[:, 1] - s * acc[:, 0]]),
-                     ref_dev=np.column_stack([c * dev[:, 0] + s * dev[:, 1], c * dev[:, 1] - s * dev[:, 0]]))
+                     acc_frame=two_columns(c * acc[:, 0] + s * acc[:, 1], c * acc[:, 1] - s * acc[:, 0]),
+                     ref_dev=two_columns(c * dev[:, 0] + s * dev[:, 1], c * dev[:, 1] - s * dev[:, 0]))
 
     def compose(self, frame: Frame, signals: np.ndarray | None) -> Composition:
         """The trajectory of `signals` ((2, 3, K) from `ComfortQP.signals`; None: all zero, the
@@ -141,10 +142,10 @@ class BaseFit:
         v_lon = frame.v_lon + dsv - w * d
         v_dev = dv + w * ds
         floor = np.hypot(np.maximum(v_lon, 0.0), self._floor)
-        accel = frame.acc_frame + np.column_stack([dsa - 2.0 * w * dv - w2 * d - w * w * ds,
-                                                   da + 2.0 * w * dsv + w2 * ds - w * w * d])
+        accel = frame.acc_frame + two_columns(dsa - 2.0 * w * dv - w2 * d - w * w * ds,
+                                              da + 2.0 * w * dsv + w2 * ds - w * w * d)
         return Composition(
-            xy=frame.xy + np.column_stack([ds * c - d * s, ds * s + d * c]),
+            xy=frame.xy + two_columns(ds * c - d * s, ds * s + d * c),
             heading=frame.heading + np.arctan2(v_dev, floor),
             v_lon=v_lon,
             v_lat=frame.v_lat + v_dev,

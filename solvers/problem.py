@@ -22,6 +22,10 @@ initial state hold by construction, there are no equality rows). Two forms of on
 Rows are divided by a nominal value of their bound (`RowGroup.nominal`), so a slack is a
 fraction of a bound; each group has its weight ρ (comfort rows far above the corridor's, so
 that comfort wins where both cannot hold).
+
+Where no row binds, the optimum of either form is the unconstrained one, ``x = −H⁻¹f`` with every
+slack 0 (`ComfortQP.closed_form`: one product with the constant −H⁻¹ and one with A), so a pass
+needs a solver only where some row is active.
 """
 
 from __future__ import annotations
@@ -140,6 +144,8 @@ class ComfortQP:
             T, cols = self.signal_maps[block], self.condensed_cols[block]
             H[cols, cols] = T.T @ self.signal_hessian @ T
         self.condensed_H = H
+        self._neg_inverse_H = -np.linalg.inv(H)
+        """−H⁻¹ (H is constant and positive definite): the unconstrained optimum is ``−H⁻¹ f``."""
 
     def _linear_cost_map(self) -> None:
         """The (n, 4K) map from [ref LON, ref LAT, offset LON, offset LAT] to f: per block,
@@ -171,6 +177,21 @@ class ComfortQP:
         """(2, 3, K) [block][pos, vel, acc][k] of the accelerations (K, 2) (columns LON, LAT)."""
         return np.stack([self.pos_map @ accel, self.vel_map @ accel, accel]).transpose(2, 0, 1)
 
+    def closed_form(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+        """The condensed variables of the optimum where no row binds: ``−H⁻¹f`` if it meets every
+        row's bounds (then it is the optimum of both forms, every slack 0), else None."""
+        free = self._neg_inverse_H @ f
+        rows = self.condensed_A @ free
+        return free if bool(np.all(rows >= lower) and np.all(rows <= upper)) else None
+
+    def accel_of(self, free: np.ndarray) -> np.ndarray:
+        """(K, 2) accelerations of LON and LAT from the condensed variables (the first
+        `n_condensed` entries of `free`); the inverse of `free_of`."""
+        accel = np.zeros((self.k, 2))
+        accel[self.free[LON], 0] = free[self.condensed_cols[LON]]
+        accel[self.free[LAT], 1] = free[self.condensed_cols[LAT]]
+        return accel
+
     def free_of(self, accel: np.ndarray) -> np.ndarray:
         """The condensed variables (free accelerations) of accelerations (K, 2)."""
         return np.concatenate([accel[self.free[LON], 0], accel[self.free[LAT], 1]])
@@ -183,9 +204,9 @@ class ComfortQP:
                   excess: np.ndarray) -> float:
         """The QP's cost at `signals`, with the constant term that makes it a sum of squares and
         the soft rows' penalty for their `excess` (back ends agree on this number)."""
-        acc = signals[:, 2].T + accel_offset
-        jerk = np.diff(acc, axis=0) / self.dt_s
-        value = (self.w_ref * np.sum((signals[:, 0].T - ref_m) ** 2) + self.w_acc * np.sum(acc**2)
-                 + self.w_jerk * np.sum(jerk**2))
-        return float(value + 0.5 * np.sum(self.weights * excess**2))
+        acc = (signals[:, 2].T + accel_offset).ravel()
+        jerk = (acc[2:] - acc[:-2]) / self.dt_s  # raveled (K, 2): sample k + 1 is two entries after k
+        dev = (signals[:, 0].T - ref_m).ravel()
+        value = self.w_ref * (dev @ dev) + self.w_acc * (acc @ acc) + self.w_jerk * (jerk @ jerk)
+        return float(value + 0.5 * ((self.weights * excess) @ excess))
 

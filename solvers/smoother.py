@@ -69,9 +69,11 @@ rotated there and the output back).
    closest to the bounds there is returned, `comfort_ok` saying whether the whole series,
    history included, is inside them.
 
-A call changes only q, l and u; the matrices are built once (OSQP refactorises only where its
-adaptive rho changes, DAQP keeps its factorisation), and the previous solution is always a
-valid warm start. The QP cannot be infeasible (every row that could conflict with the initial
+A pass whose unconstrained optimum −H⁻¹f meets every row takes it (``closed_form``: then it is
+the QP's exact optimum, no solver runs; about 45 % of the passes on noisy human futures); the
+others go to the back end. A call changes only q, l and u; the matrices are built once (OSQP
+refactorises only where its adaptive rho changes, DAQP keeps its factorisation), and the previous
+solution is always a valid warm start. The QP cannot be infeasible (every row that could conflict with the initial
 state is soft), so a request outside the comfort bounds gets a best-effort smooth result with
 ``comfort_ok=False``, never the raw input.
 """
@@ -83,7 +85,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.backends import make_backend
+from solvers.backends import BackendSolution, make_backend
 from solvers.comfort import (ABS_METRICS, ACCEL_WINDOW, JERK_WINDOW, SERIES, YAW_ACCEL_WINDOW, ComfortBounds,
                              comfort_operators, comfort_violations, metrics_of_series, raw_body_accel,
                              series_from_raw)
@@ -91,7 +93,7 @@ from solvers.config import SmootherConfig
 from solvers.frenet import BaseFit, Composition, Frame
 from solvers.problem import LAT, LON, ComfortQP, GroupSpec
 from solvers.qp import QPStatus
-from solvers.trajectory import InitialState, check_poses, dense_reference, wrap_angle
+from solvers.trajectory import InitialState, check_poses, dense_reference, two_columns, wrap_angle
 
 __all__ = ["SmoothResult", "KinematicSmoother"]
 
@@ -146,6 +148,8 @@ class SmoothResult:
     iterations: int
     """Solver iterations summed over passes (-1 if the back end does not report them)."""
     passes: int
+    closed_form_passes: int
+    """Passes whose unconstrained optimum met every row, taken without the back end."""
     solve_time_s: float
     """Solver time summed over passes (see `solvers.backends.BackendSolution`)."""
     wall_time_s: float
@@ -290,12 +294,13 @@ class KinematicSmoother:
         scales = np.ones(mode.qp.m)
         lin = self._evaluate(mode, frame, None, history)
         best, best_vectors, status = None, None, QPStatus.UNSOLVED
-        iterations, solve_time_s, passes = 0, 0.0, 0
+        iterations, solve_time_s, passes, closed = 0, 0.0, 0, 0
         for passes in range(1, cfg.max_passes + 1):
             vectors = self._vectors(mode, lin, lower * scales, upper * scales)
             if passes > 1 and not _usable(*vectors[:3]):  # the first pass is about the base: always sane
                 break
-            sol = mode.backend.solve(*vectors[:3])
+            sol, in_closed_form = self._solve(mode, *vectors[:3])
+            closed += in_closed_form
             iterations = -1 if min(iterations, sol.iterations) < 0 else iterations + sol.iterations
             solve_time_s += sol.solve_time_s
             status = sol.status
@@ -313,7 +318,7 @@ class KinematicSmoother:
         success = best is not None
         if not success:
             best, best_vectors = lin, self._vectors(mode, lin, lower * scales, upper * scales)
-        return self._result(mode, best, best_vectors, step, turn, status, success, iterations, passes,
+        return self._result(mode, best, best_vectors, step, turn, status, success, iterations, passes, closed,
                             solve_time_s, start)
 
     # ----- pieces -------------------------------------------------------------------------
@@ -322,6 +327,17 @@ class KinematicSmoother:
         if mode is None:
             mode = self._modes[n_history] = _Mode(self, n_history)
         return mode
+
+    def _solve(self, mode: _Mode, f: np.ndarray, lower: np.ndarray, upper: np.ndarray
+               ) -> tuple[BackendSolution, bool]:
+        """One pass's QP, and whether it was solved in closed form (no row binds: 0 iterations)
+        rather than by the back end."""
+        if self.config.closed_form:
+            start = time.perf_counter()
+            free = mode.qp.closed_form(f, lower, upper)
+            if free is not None:
+                return BackendSolution(mode.qp.accel_of(free), QPStatus.SOLVED, 0, time.perf_counter() - start), True
+        return mode.backend.solve(f, lower, upper), False
 
     def _lon_accel_bounds(self, accel_mps2: float) -> tuple[np.ndarray, np.ndarray]:
         """m·[a_min, a_max], widened at the start to reach a₀ at the jerk limit, within the
@@ -356,7 +372,7 @@ class KinematicSmoother:
         """The frame of a solved pass's trajectory: the next pass works about it, so its
         deviations stay small and the frame-turn terms its rows leave out stay small too."""
         comp, frame = solved.comp, solved.frame
-        velocity = comp.world(frame, np.column_stack([comp.v_lon, comp.v_lat]))
+        velocity = comp.world(frame, two_columns(comp.v_lon, comp.v_lat))
         return self._base.frame_along(comp.xy, velocity, comp.world(frame, comp.accel_frame), ref_xy, ref_heading)
 
     def _vectors(self, mode: _Mode, lin: _Pass, lo: np.ndarray, hi: np.ndarray):
@@ -379,7 +395,7 @@ class KinematicSmoother:
         lo[mode.sideslip] *= slip
         hi[mode.sideslip] *= slip
         scale = qp.inv_nominal.copy()
-        scale[mode.yaw] *= np.tile(comp.heading_gain, 2)
+        scale[mode.yaw].reshape(2, -1)[:] *= comp.heading_gain
         with np.errstate(invalid="ignore"):
             lower, upper = scale * (lo - value) + rows, scale * (hi - value) + rows
         return qp.linear_cost(frame.ref_dev, offset), lower, upper, offset
@@ -406,19 +422,21 @@ class KinematicSmoother:
         return changed
 
     def _result(self, mode: _Mode, best: _Pass, vectors, step: int, turn: float, status: QPStatus,
-                success: bool, iterations: int, passes: int, solve_time_s: float, start: float) -> SmoothResult:
+                success: bool, iterations: int, passes: int, closed: int, solve_time_s: float,
+                start: float) -> SmoothResult:
         _, lower, upper, offset = vectors
         qp, comp, frame = mode.qp, best.comp, best.frame
         signals = np.zeros((2, 3, self._k)) if best.signals is None else best.signals
         rows = 0.0 if best.free is None else qp.row_values(best.free)
         excess = np.maximum(np.maximum(rows - upper, lower - rows), 0.0)
         xy, heading = comp.xy, comp.heading
-        velocity = comp.world(frame, np.column_stack([comp.v_lon, comp.v_lat]))
+        velocity = comp.world(frame, two_columns(comp.v_lon, comp.v_lat))
         accel = comp.world(frame, comp.accel_frame)
         if turn:
             xy, velocity, accel, heading = (_rotated_xy(xy, turn), _rotated_xy(velocity, turn),
                                             _rotated_xy(accel, turn), heading + turn)
-        dense = np.column_stack([xy, wrap_angle(heading)])
+        dense = np.empty((self._k, 3))
+        dense[:, :2], dense[:, 2] = xy, wrap_angle(heading)
         return SmoothResult(
             xyh=dense[step::step].copy(),
             dense_xyh=dense,
@@ -430,6 +448,7 @@ class KinematicSmoother:
             comfort=best.metrics,
             iterations=iterations,
             passes=passes,
+            closed_form_passes=closed,
             solve_time_s=solve_time_s,
             wall_time_s=time.perf_counter() - start,
             objective=qp.objective(signals, frame.ref_dev, offset, excess),
@@ -449,7 +468,7 @@ def _usable(f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
 
 def _rotated_xy(xy: np.ndarray, angle_rad: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.column_stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]])
+    return two_columns(c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1])
 
 
 def _rotated(xyh: np.ndarray, angle_rad: float) -> np.ndarray:

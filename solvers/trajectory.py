@@ -50,6 +50,15 @@ def wrap_angle(angle_rad):
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def two_columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 2) array of the columns a and b: `np.column_stack` of two vectors, at a third of its cost
+    (the smoother builds a dozen such arrays per call)."""
+    out = np.empty((len(a), 2))
+    out[:, 0] = a
+    out[:, 1] = b
+    return out
+
+
 def check_poses(xyh, dt_s: float | None, horizon_s: float, grid_dt_s: float) -> tuple[np.ndarray, int]:
     """Validate (M, 3) poses covering `horizon_s` at `dt_s` (default horizon / M), a whole
     multiple of `grid_dt_s`. Returns the poses as float array and that multiple."""
@@ -94,11 +103,19 @@ def dense_reference(poses: np.ndarray, step: int, ego: InitialState, dt_s: float
     time through (0, 0) and the poses (initial slope = ego velocity, not-a-knot at the end), and
     the unwrapped heading (N+1,) from a not-a-knot cubic spline through heading0 and the poses'.
     With step 1 the poses are the grid already and are used as they are."""
-    knots_xy = np.vstack([np.zeros((1, 2)), poses[:, :2]])
-    turns = wrap_angle(np.diff(poses[:, 2], prepend=ego.heading_rad))
-    knots_heading = ego.heading_rad + np.concatenate([[0.0], np.cumsum(turns)])
+    n = len(poses)
+    knots_xy = np.zeros((n + 1, 2))
+    knots_xy[1:] = poses[:, :2]
+    knots_heading = np.empty(n + 1)
+    knots_heading[0] = ego.heading_rad
+    knots_heading[1:] = poses[:, 2]
+    turns = wrap_angle(knots_heading[1:] - knots_heading[:-1])
+    knots_heading[1:] = ego.heading_rad + np.cumsum(turns)
     if step == 1:
         return knots_xy, knots_heading
-    pos_op, head_op = _spline_operators(len(knots_xy), step, step * len(poses), dt_s)
-    slope = ego.speed_mps * np.array([np.cos(ego.heading_rad), np.sin(ego.heading_rad)])
-    return pos_op[:, :-1] @ knots_xy + np.outer(pos_op[:, -1], slope), head_op @ knots_heading
+    pos_op, head_op = _spline_operators(n + 1, step, step * n, dt_s)
+    c, s = np.cos(ego.heading_rad), np.sin(ego.heading_rad)
+    xy = pos_op[:, :-1] @ knots_xy
+    xy[:, 0] += pos_op[:, -1] * (ego.speed_mps * c)
+    xy[:, 1] += pos_op[:, -1] * (ego.speed_mps * s)
+    return xy, head_op @ knots_heading

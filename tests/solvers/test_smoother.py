@@ -109,7 +109,7 @@ def test_rotating_the_input_rotates_the_output(smoother):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_matrices_stay_constant_and_calls_change_only_q_l_u(backend, noisy_futures, monkeypatch):
-    smoother = KinematicSmoother(SmootherConfig(backend=backend))
+    smoother = KinematicSmoother(SmootherConfig(backend=backend, closed_form=False))  # every pass to the back end
     qp = smoother.qp
     before = [m.copy() for m in (qp.condensed_H, qp.condensed_A, qp.slack_P.toarray(), qp.slack_A.toarray())]
     updates = []
@@ -309,3 +309,42 @@ def test_bad_inputs_raise(smoother):
         InitialState(-1.0, 0.0)
     with pytest.raises(ValueError, match="history_xyh"):
         InitialState(1.0, 0.0, 0.0, np.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_closed_form_is_the_unconstrained_optimum_only_where_no_row_binds(backend):
+    """`ComfortQP.closed_form`: −H⁻¹f where every row holds, None as soon as one row is pushed past
+    its bound; the back end's answer on the open problem is the same point."""
+    mode = KinematicSmoother(SmootherConfig(backend=backend, osqp=OsqpSettings(eps_abs=1e-9, eps_rel=1e-9,
+                                                                               max_iter=100000)))._mode(0)
+    qp = mode.qp
+    rng = np.random.default_rng(5)
+    f = qp.linear_cost(rng.normal(size=(qp.k, 2)), rng.normal(size=(qp.k, 2)))
+    lower, upper = np.full(qp.m, -np.inf), np.full(qp.m, np.inf)
+    free = qp.closed_form(f, lower, upper)
+    expected = -np.linalg.solve(qp.condensed_H, f)
+    np.testing.assert_allclose(free, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+    np.testing.assert_array_equal(qp.free_of(qp.accel_of(free)), free)
+    sol = mode.backend.solve(f, lower, upper)
+    np.testing.assert_allclose(qp.free_of(sol.accel), free, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    rows = qp.row_values(free)
+    row = int(np.argmax(np.abs(rows)))
+    upper[row] = 0.5 * rows[row] if rows[row] > 0 else np.inf
+    lower[row] = 0.5 * rows[row] if rows[row] < 0 else -np.inf
+    assert qp.closed_form(f, lower, upper) is None
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_comfortable_request_is_solved_in_closed_form_as_the_back_end_solves_it(backend, noisy_futures):
+    """Straight driving binds no row: the one pass is the closed form, with no solver iteration and
+    the back end's trajectory (to its tolerance). A noisy future that needs its rows goes to the back end."""
+    ego = InitialState(12.0, 0.0)
+    closed = KinematicSmoother(SmootherConfig(backend=backend)).smooth(straight(12.0), ego)
+    solver = KinematicSmoother(SmootherConfig(backend=backend, closed_form=False)).smooth(straight(12.0), ego)
+    assert closed.closed_form_passes == closed.passes == 1 and closed.iterations == 0 and closed.comfort_ok
+    assert solver.closed_form_passes == 0 and solver.iterations > 0
+    np.testing.assert_allclose(closed.dense_xyh, solver.dense_xyh, atol=1e-3)
+    smoother = KinematicSmoother(SmootherConfig(backend=backend))
+    results = [smoother.smooth(noisy, ego) for _, noisy, ego in noisy_futures[:20]]
+    assert any(r.closed_form_passes < r.passes and r.iterations > 0 for r in results)
+    assert all(r.success and r.closed_form_passes <= r.passes for r in results)
