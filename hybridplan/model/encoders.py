@@ -54,7 +54,7 @@ class RasterBEVEncoder(BEVEncoder):
                                  *block(c3, c3, 3, 1, 1), nn.Conv2d(c3, net.d_model, 1))
 
     def forward(self, batch):
-        return self.net(batch["raster"].float() * (1.0 / 255.0))
+        return self.net(batch["raster"].to(torch.float32, copy=True).mul_(1.0 / 255.0))  # one 128² copy, not two
 
 
 class ObjectEncoder(nn.Module):

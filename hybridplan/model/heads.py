@@ -189,16 +189,30 @@ class SubScoreHead(nn.Module):
         start = objects[..., 0:2] * POSITION_SCALE_M                                    # (B, N, 2)
         traj = torch.cat([start[:, :, None, None].expand(b, n, k, 1, 2), forecast_xy], dim=3)   # (B, N, K, 9, 2)
         ego = torch.cat([cand_xy.new_zeros(b, c, 1, 2), cand_xy], dim=2)                # (B, C, 9, 2)
-        dist = (ego[:, :, None, None] - traj[:, None]).norm(dim=-1)                     # (B, C, N, K, 9)
-        likely = probs.argmax(dim=-1)                                                   # (B, N)
-        idx = likely[:, None, :, None, None].expand(b, c, n, 1, 9)
-        d_likely = dist.gather(3, idx).squeeze(3)
-        d_near = dist.amin(dim=3)
+        d_likely, d_near = pair_distances(ego, traj, probs.argmax(dim=-1))
         attrs = torch.cat([objects[..., 4:6], objects[..., _TYPES]], dim=-1)             # (B, N, 2 + types)
         feats = torch.cat([d_likely / 10.0, d_near / 10.0, attrs[:, None].expand(b, c, n, attrs.shape[-1])], dim=-1)
         emb = self.pair(feats)                                                          # (B, C, N, d)
         emb = emb.masked_fill(~objects_mask[:, None, :, None], float("-inf")).amax(dim=2)
         return torch.where(torch.isfinite(emb), emb, torch.zeros_like(emb))
+
+
+def pair_distances(ego_xy: torch.Tensor, agent_xy: torch.Tensor, likely: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distances (m) at each of S steps between C ego paths (B, C, S, 2) and N agents' K modes
+    (B, N, K, S, 2): to each agent's mode `likely` (B, N), and to its nearest mode, both (B, C, N, S).
+    The (B, C, N·K, S) tensors are the largest of the network's pass, so x and y are taken apart
+    (contiguous inputs; a norm over a last dimension of 2 is several times slower), and the squared
+    distance has a floor that keeps sqrt's gradient finite where a padded slot sits on a path point."""
+    b, c, s = ego_xy.shape[:3]
+    n, k = agent_xy.shape[1:3]
+    chosen = agent_xy.gather(2, likely[:, :, None, None, None].expand(b, n, 1, s, 2)).squeeze(2)     # (B, N, S, 2)
+    d_likely = (ego_xy[:, :, None] - chosen[:, None]).norm(dim=-1)
+    ex, ey = ego_xy.unbind(-1)                                                       # (B, C, S)
+    ax, ay = agent_xy.permute(0, 4, 1, 2, 3).flatten(2, 3).unbind(1)                 # (B, N·K, S)
+    dx, dy = ex[:, :, None] - ax[:, None], ey[:, :, None] - ay[:, None]              # (B, C, N·K, S)
+    d_near = torch.addcmul(dx * dx, dy, dy).view(b, c, n, k, s).amin(dim=3).clamp_min(1e-12).sqrt()
+    return d_likely, d_near
 
 
 def subscore_loss(logits: torch.Tensor, targets: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

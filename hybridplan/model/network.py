@@ -211,7 +211,7 @@ class AnchDriveNet(nn.Module):
         ego = self.ego(batch["ego"])
         cmd = self.command(batch["command"])
         speed = (batch["ego"][:, EGO_SPEED_INDEX] * 10.0).clamp(min=0.0)
-        probe = batch["raster"][:, self.probe_index].float() * (1.0 / 255.0)
+        probe = batch["raster"][:, self.probe_index].to(torch.float32, copy=True).mul_(1.0 / 255.0)
         size = torch.stack([batch["ego"][:, 20] * 5.0, batch["ego"][:, 21] * 2.0], dim=-1)
         ego_tokens = torch.stack([ego, cmd], dim=1)
         scene = torch.cat([objects + self.token_type[0], map_tokens + self.token_type[1],

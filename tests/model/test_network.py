@@ -9,7 +9,7 @@ from hybridplan.config import load_config, read_yaml
 from hybridplan.model import AnchDrivePolicy, Proposals
 from hybridplan.model.config import ModelConfig
 from hybridplan.model.features import FeatureExtractor, collate, mirror_batch
-from hybridplan.model.heads import SUBSCORE_NAMES
+from hybridplan.model.heads import SUBSCORE_NAMES, pair_distances
 from hybridplan.model.network import AnchDriveNet
 from hybridplan.scene import Agents, Command, EgoState, Lane, MapData, Scene
 
@@ -412,3 +412,25 @@ def test_rule_forecasts_from_the_rank_scorers_forecasts_are_the_same(scenes):
         fx.rule_forecasts(obs, shared.subset(np.arange(len(shared)) > 0))
 
 
+
+
+def test_pair_distances_are_the_euclidean_distances_to_the_likely_and_the_nearest_mode():
+    """Against a brute-force loop: the distance to the agent's likely mode and to its nearest mode at
+    each step; a path point on an agent's point gives 0 (to 1e-6 m) and a finite gradient."""
+    g = torch.Generator().manual_seed(4)
+    ego = torch.randn(2, 3, 5, 2, generator=g) * 10
+    agents = torch.randn(2, 4, 6, 5, 2, generator=g) * 10
+    agents[1, 2, 3, 4] = ego[1, 0, 4]                      # one mode passes through a path point
+    likely = torch.randint(0, 6, (2, 4), generator=g)
+    d_likely, d_near = pair_distances(ego, agents, likely)
+    e, a, lk = ego.numpy().astype(np.float64), agents.numpy().astype(np.float64), likely.numpy()
+    for b in range(2):
+        for c in range(3):
+            for n in range(4):
+                dist = np.linalg.norm(e[b, c][None] - a[b, n], axis=-1)     # (K, S)
+                np.testing.assert_allclose(d_likely[b, c, n].numpy(), dist[lk[b, n]], rtol=1e-5, atol=1e-5)
+                np.testing.assert_allclose(d_near[b, c, n].numpy(), dist.min(axis=0), rtol=1e-5, atol=1e-5)
+    assert d_near[1, 0, 2, 4] <= 1e-6
+    ego.requires_grad_(True)
+    pair_distances(ego, agents, likely)[1].sum().backward()
+    assert torch.isfinite(ego.grad).all()
