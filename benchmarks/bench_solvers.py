@@ -7,9 +7,9 @@ requests whose recorded a₀ lies outside the comfort bound included):
 - the smoother on OSQP and on DAQP (each one persistent `KinematicSmoother`, warm across the
   sequence), OSQP again with every pass handed to the solver (``closed_form=False``: no pass taken
   as the unconstrained optimum, ``osqp_solver_only``) and the CasADi `BicycleRefiner` (built once,
-  warm), interleaved in blocks of 25 inputs, so the ratios come from the same minutes of a shared machine; then the first 100
-  inputs again alternating solver by solver on every input, so each call finds its caches
-  filled by the others, as in `plan()` (``*_alternating``);
+  warm), interleaved in blocks of 25 inputs, so the ratios come from the same minutes of a shared
+  machine; then the first 100 inputs again alternating solver by solver on every input, so each
+  call finds its caches filled by the others, as in `plan()` (``*_alternating``);
 - each qpsolvers back end (a fresh solver per call, so cold only), one after the other;
 - OSQP again with the scorer's ego history prepended to the comfort check (what the planner does).
 

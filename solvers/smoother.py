@@ -73,9 +73,9 @@ A pass whose unconstrained optimum −H⁻¹f meets every row takes it (``closed
 the QP's exact optimum, no solver runs; about 45 % of the passes on noisy human futures); the
 others go to the back end. A call changes only q, l and u; the matrices are built once (OSQP
 refactorises only where its adaptive rho changes, DAQP keeps its factorisation), and the previous
-solution is always a valid warm start. The QP cannot be infeasible (every row that could conflict with the initial
-state is soft), so a request outside the comfort bounds gets a best-effort smooth result with
-``comfort_ok=False``, never the raw input.
+solution is always a valid warm start. The QP cannot be infeasible (every row that could conflict
+with the initial state is soft), so a request outside the comfort bounds gets a best-effort smooth
+result with ``comfort_ok=False``, never the raw input.
 """
 
 from __future__ import annotations
