@@ -231,11 +231,13 @@ def evaluate(cache: SceneCache, rows: Sequence[SampleRow], planners: Sequence[st
 
 
 def aggregate(rows: list[dict], planners: Sequence[str]) -> dict:
-    """`{"planners": {NAME: {"metrics": {...percent}, "samples": N, "latency_ms": median, ...}}}`."""
+    """`{"planners": {NAME: {"metrics": {...percent}, "samples": N, "latency_ms": median, ...}}}`. The
+    metrics are not rounded: the tables round them once (rounded here to 2 decimals first, 91.746 came
+    out as 91.8)."""
     out = {}
     for name in planners:
         mine = [r for r in rows if r["planner"] == name]
-        metrics = {m: round(100.0 * float(np.mean([r[m] for r in mine])), 2) for m in METRICS} if mine else {}
+        metrics = {m: 100.0 * float(np.mean([r[m] for r in mine])) for m in METRICS} if mine else {}
         tags: dict[str, int] = {}
         for r in mine:
             for tag in filter(None, r.get("fallbacks", "").split(";")):

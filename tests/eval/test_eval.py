@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridplan.eval.runner import aggregate, evaluate, evenly_spread, open_data
+from hybridplan.eval.runner import METRICS, aggregate, evaluate, evenly_spread, markdown_table, open_data
 
 FILES = ["DEU_Muc-7_1_T-1.xml", "USA_US101-10_1_T-1.xml", "CHN_Sha-12_1_T-1.xml"]
 PLANNERS = "human,constant_velocity,pdm_closed,hybrid"
@@ -69,6 +69,15 @@ def test_human_row_is_the_scorer_on_recorded_futures(three_files, tmp_path):
             assert res[m.upper()] == pytest.approx(direct[m])
     agg = aggregate(per_sample, ["human"])
     assert agg["planners"]["human"]["samples"] == 5
+
+
+def test_tables_round_the_means_once():
+    """A mean of 0.91746 is 91.7 in the table (rounding to 2 decimals first would give 91.75, then 91.8)."""
+    rows = [{"planner": "p", "latency_ms": 1.0, "error": "", "fallbacks": "",
+             **{m: 1.0 for m in METRICS}, "EPDMS": v} for v in (0.91746, 0.91746)]
+    agg = aggregate(rows, ["p"])
+    assert agg["planners"]["p"]["metrics"]["EPDMS"] == pytest.approx(91.746)
+    assert "**91.7**" in markdown_table(agg)
 
 
 def test_evenly_spread_is_deterministic():
