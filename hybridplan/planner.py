@@ -551,14 +551,17 @@ class HybridPlanner:
         return gate * weighted + w.confidence * conf
 
     def least_bad_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
-        """When every candidate fails a gate: most gates passed first, the map gates (DAC, DDC, TLC,
-        certain) counting twice the forecast-based NC, then the weighted score."""
+        """When every candidate fails a gate: in order, NC (a collision is the worst failure, and a map
+        gate that every candidate fails says more about the map than about the plans), the number of
+        map gates (DAC, DDC, TLC) passed, then the weighted score. A lexicographic order written as one
+        score: each level's weight exceeds everything the levels below it can add."""
         w = self.config.ranking
-        passed = np.zeros(len(conf))
-        for g in w.gates:
-            passed = passed + (1.0 if g == "NC" else 2.0) * sub[g]
+        maps = [g for g in w.gates if g != "NC"]
+        nc = sub["NC"] if "NC" in w.gates else np.ones(len(conf))
         weighted = self.ranking_score({**sub, **{g: np.ones(len(conf)) for g in w.gates}}, conf)
-        return passed + weighted / (1.0 + w.confidence + 1e-9)
+        below_nc = 2.0 * len(maps) + 2.0        # > 2 · (map gates) + the weighted score (at most 1)
+        return (2.0 * below_nc * nc + 2.0 * sum((sub[g] for g in maps), np.zeros(len(conf)))
+                + weighted / (1.0 + w.confidence + 1e-9))
 
     def _smooth(self, scene: Scene, raw: np.ndarray, sub, raw_rank: float, raw_conf: float, best: int,
                 fallbacks: list[str], previous: np.ndarray | None, learned=None,

@@ -155,6 +155,23 @@ def test_all_unsafe_takes_least_bad_and_flags():
     assert any(f.startswith("all_candidates_unsafe") for f in result.fallbacks)
 
 
+def test_least_bad_puts_nc_first_then_map_gates_then_the_weighted_score(planner):
+    """Every candidate fails a gate: one that collides loses to one that leaves the drivable area and
+    the driving direction (NC first); a static-object hit (NC 0.5) sits between; among candidates that
+    pass NC, more map gates passed beats a better weighted score, and the weighted score breaks ties."""
+    def sub(nc, dac, ddc, ep):
+        return dict(NC=nc, DAC=dac, DDC=ddc, TLC=1.0, EP=ep, TTC=1.0, LK=1.0, HC=1.0, EC=1.0)
+
+    rows = [sub(0.0, 1.0, 1.0, 1.0),     # collides, on the road, fastest
+            sub(1.0, 0.0, 0.0, 0.2),     # no collision, off the road and against the direction
+            sub(0.5, 1.0, 1.0, 1.0),     # hits a static object
+            sub(1.0, 0.0, 1.0, 0.1),     # no collision, off the road only, slowest
+            sub(1.0, 0.0, 1.0, 0.3)]     # the same, faster
+    table = {m: np.array([r[m] for r in rows]) for m in rows[0]}
+    score = planner.least_bad_score(table, np.zeros(len(rows)))
+    assert list(np.argsort(-score)) == [4, 3, 1, 2, 0]
+
+
 def test_stages_can_be_switched_off():
     planner = HybridPlanner.from_config(overrides=["model.enabled=false", "smoother.enabled=false"])
     result = planner.plan(synthetic.straight_road())
