@@ -201,9 +201,11 @@ def pair_distances(ego_xy: torch.Tensor, agent_xy: torch.Tensor, likely: torch.T
                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """Distances (m) at each of S steps between C ego paths (B, C, S, 2) and N agents' K modes
     (B, N, K, S, 2): to each agent's mode `likely` (B, N), and to its nearest mode, both (B, C, N, S).
-    The (B, C, N·K, S) tensors are the largest of the network's pass, so x and y are taken apart
-    (contiguous inputs; a norm over a last dimension of 2 is several times slower), and the squared
-    distance has a floor that keeps sqrt's gradient finite where a padded slot sits on a path point."""
+    The (B, C, N·K, S) tensors of the nearest mode are the largest of the network's pass, so x and y
+    are taken apart there (contiguous inputs; a norm over a last dimension of 2 is several times
+    slower), and the squared distance has a floor that keeps sqrt's gradient finite where a padded slot
+    sits on a path point. The likely mode's distances, K times fewer, keep the norm (their values stay
+    bit-identical to the earlier code)."""
     b, c, s = ego_xy.shape[:3]
     n, k = agent_xy.shape[1:3]
     chosen = agent_xy.gather(2, likely[:, :, None, None, None].expand(b, n, 1, s, 2)).squeeze(2)     # (B, N, S, 2)
