@@ -232,8 +232,8 @@ def evaluate(cache: SceneCache, rows: Sequence[SampleRow], planners: Sequence[st
 
 def aggregate(rows: list[dict], planners: Sequence[str]) -> dict:
     """`{"planners": {NAME: {"metrics": {...percent}, "samples": N, "latency_ms": median, ...}}}`. The
-    metrics are not rounded: the tables round them once (rounded here to 2 decimals first, 91.746 came
-    out as 91.8)."""
+    metrics stay unrounded so the tables round them once (rounding here too would turn 91.746 into
+    91.75, then 91.8)."""
     out = {}
     for name in planners:
         mine = [r for r in rows if r["planner"] == name]

@@ -412,8 +412,6 @@ def test_rule_forecasts_from_the_rank_scorers_forecasts_are_the_same(scenes):
         fx.rule_forecasts(obs, shared.subset(np.arange(len(shared)) > 0))
 
 
-
-
 def test_pair_distances_are_the_euclidean_distances_to_the_likely_and_the_nearest_mode():
     """Against a brute-force loop: the distance to the agent's likely mode and to its nearest mode at
     each step; a path point on an agent's point gives 0 (to 1e-6 m) and a finite gradient."""
