@@ -8,11 +8,18 @@
   and the one definition of their bounds.
 - `solvers.qp`: typed QP helpers (`solve_qp_osqp`, `solve_qp_qpsolvers`, `OsqpWorkspace`).
 
-Nothing here imports the planner (`hybridplan`).
+The smoother's per-call arithmetic is compiled by numba (`solvers.kernels`, cached on disk,
+`solvers.kernel_cache`). Nothing here imports the planner (`hybridplan`).
 """
 
-from solvers.bicycle import BicycleRefiner, RefineResult
-from solvers.comfort import (
+from pathlib import Path
+
+from solvers.kernel_cache import ensure_kernel_cache
+
+ensure_kernel_cache([Path(__file__).resolve().parent / "__pycache__"])  # before any kernel is decorated
+
+from solvers.bicycle import BicycleRefiner, RefineResult  # noqa: E402
+from solvers.comfort import (  # noqa: E402
     ComfortBounds,
     comfort_metrics,
     comfort_operators,
@@ -20,11 +27,11 @@ from solvers.comfort import (
     comfort_violations,
     within_comfort,
 )
-from solvers.config import (DaqpSettings, OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig,
+from solvers.config import (DaqpSettings, OsqpSettings, RefinerConfig, SmootherConfig, SolverConfig,  # noqa: E402
                             SolverConfigError)
-from solvers.qp import QP, QPResult, QPStatus, solve_qp, solve_qp_osqp, solve_qp_qpsolvers
-from solvers.smoother import KinematicSmoother, SmoothResult
-from solvers.trajectory import InitialState
+from solvers.qp import QP, QPResult, QPStatus, solve_qp, solve_qp_osqp, solve_qp_qpsolvers  # noqa: E402
+from solvers.smoother import KinematicSmoother, SmoothResult  # noqa: E402
+from solvers.trajectory import InitialState  # noqa: E402
 
 __all__ = [
     "BicycleRefiner",

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.problem import LAT, LON
-from solvers.trajectory import two_columns
+from solvers import kernels
 
 __all__ = ["BaseFit", "Frame", "Composition"]
 
@@ -74,9 +73,7 @@ class Composition:
 
     def world(self, frame: "Frame", frame_vectors: np.ndarray) -> np.ndarray:
         """(K, 2) vectors given in the frame's axes, in the start frame."""
-        c, s = frame.cos, frame.sin
-        return two_columns(frame_vectors[:, 0] * c - frame_vectors[:, 1] * s,
-                           frame_vectors[:, 0] * s + frame_vectors[:, 1] * c)
+        return kernels.rotate(frame.cos, frame.sin, frame_vectors)
 
 
 class BaseFit:
@@ -85,70 +82,62 @@ class BaseFit:
     def __init__(self, pos_map: np.ndarray, vel_map: np.ndarray, gradient: np.ndarray, dt_s: float, w_ref: float,
                  w_acc: float, w_jerk: float, speed_floor_mps: float):
         k = pos_map.shape[0]
-        self._pos_map, self._vel_map, self._gradient = pos_map, vel_map, gradient
         self._t = np.arange(k) * dt_s
         self._floor = speed_floor_mps
         diff = np.diff(np.eye(k), axis=0) / dt_s
         hess = w_ref * pos_map.T @ pos_map + w_acc * np.eye(k) + w_jerk * diff.T @ diff
         # lateral: every acceleration free; longitudinal: a_0 = a0 fixed
-        self._lat = np.linalg.solve(hess, w_ref * pos_map.T)
+        lat = np.linalg.solve(hess, w_ref * pos_map.T)
         free = np.linalg.solve(hess[1:, 1:], np.eye(k - 1))
         lon_ref = np.zeros((k, k))
         lon_ref[1:] = free @ (w_ref * pos_map.T[1:])
-        self._lon_ref = lon_ref
         self._lon_v0 = -lon_ref @ self._t
         lon_a0 = np.zeros(k)
         lon_a0[0] = 1.0
         lon_a0[1:] = -free @ hess[1:, 0]
         self._lon_a0 = lon_a0
+        maps = kernels.banded(lon_ref, lat, pos_map, vel_map)
+        self._maps = (maps.matrices, maps.band)
+        """acc = lon_ref @ ref_x + lon_v0·v0 + lon_a0·a0 and lat @ ref_y, positions and velocities
+        pos_map, vel_map @ acc."""
+        gradient = kernels.banded(gradient)
+        self._gradient_band = (gradient.matrices[0], gradient.band[0])
 
     def frame(self, ref_xy: np.ndarray, ref_heading: np.ndarray, speed_mps: float, accel_mps2: float) -> Frame:
         """The base and its frame for a reference (start frame) and the initial speed and
-        longitudinal acceleration."""
-        acc = two_columns(self._lon_ref @ ref_xy[:, 0] + self._lon_v0 * speed_mps + self._lon_a0 * accel_mps2,
-                          self._lat @ ref_xy[:, 1])
-        xy = self._pos_map @ acc
-        xy[:, 0] += self._t * speed_mps
-        vel = self._vel_map @ acc
-        vel[:, 0] += speed_mps
-        return self.frame_along(xy, vel, acc, ref_xy, ref_heading)
+        longitudinal acceleration: per axis ``acc = lon_ref @ ref_x + lon_v0 v0 + lon_a0 a0`` and
+        ``lat @ ref_y``, integrated (`solvers.kernels.base_frame`)."""
+        out = kernels.base_frame(*self._maps, self._lon_v0, self._lon_a0, self._t, float(speed_mps), float(accel_mps2),
+                                 _contiguous(ref_xy), _contiguous(ref_heading), *self._gradient_band, self._floor)
+        return _frame(*out)
 
     def frame_along(self, xy: np.ndarray, vel: np.ndarray, acc: np.ndarray, ref_xy: np.ndarray,
                     ref_heading: np.ndarray) -> Frame:
         """The frame of any trajectory (positions, velocities, accelerations (K, 2), start frame)
-        started in the initial state: the base's, or a solved pass's to work about it next."""
-        cr, sr = np.cos(ref_heading), np.sin(ref_heading)
-        along = cr * vel[:, 0] + sr * vel[:, 1]
-        across = cr * vel[:, 1] - sr * vel[:, 0]
-        heading = ref_heading + np.arctan2(across, np.hypot(np.maximum(along, 0.0), self._floor))
-        c, s = np.cos(heading), np.sin(heading)
-        rate = self._gradient @ heading
-        dev = ref_xy - xy
-        return Frame(xy=xy, vel=vel, acc=acc, heading=heading, cos=c, sin=s, rate=rate,
-                     rate2=self._gradient @ rate, v_lon=c * vel[:, 0] + s * vel[:, 1],
-                     v_lat=c * vel[:, 1] - s * vel[:, 0],
-                     acc_frame=two_columns(c * acc[:, 0] + s * acc[:, 1], c * acc[:, 1] - s * acc[:, 0]),
-                     ref_dev=two_columns(c * dev[:, 0] + s * dev[:, 1], c * dev[:, 1] - s * dev[:, 0]))
+        started in the initial state: the base's, or a solved pass's to work about it next. Heading
+        ``θ = ψ_ref + atan2(n_ref·v, hypot(max(t_ref·v, 0), v_floor))``, rates its gradients
+        (`solvers.kernels.frame_along`)."""
+        xy, vel, acc = _contiguous(xy), _contiguous(vel), _contiguous(acc)
+        return _frame(xy, vel, acc, *kernels.frame_along(xy, vel, acc, _contiguous(ref_xy), _contiguous(ref_heading),
+                                                         *self._gradient_band, self._floor))
 
     def compose(self, frame: Frame, signals: np.ndarray | None) -> Composition:
         """The trajectory of `signals` ((2, 3, K) from `ComfortQP.signals`; None: all zero, the
-        base itself) in `frame`."""
+        base itself) in `frame` (the module docstring's composition, `solvers.kernels.compose`)."""
         if signals is None:
             floor = np.hypot(np.maximum(frame.v_lon, 0.0), self._floor)
             return Composition(xy=frame.xy, heading=frame.heading, v_lon=frame.v_lon, v_lat=frame.v_lat,
                                accel_frame=frame.acc_frame, heading_gain=floor)
-        (ds, dsv, dsa), (d, dv, da) = signals
-        c, s, w, w2 = frame.cos, frame.sin, frame.rate, frame.rate2
-        v_lon = frame.v_lon + dsv - w * d
-        v_dev = dv + w * ds
-        floor = np.hypot(np.maximum(v_lon, 0.0), self._floor)
-        accel = frame.acc_frame + two_columns(dsa - 2.0 * w * dv - w2 * d - w * w * ds,
-                                              da + 2.0 * w * dsv + w2 * ds - w * w * d)
-        return Composition(
-            xy=frame.xy + two_columns(ds * c - d * s, ds * s + d * c),
-            heading=frame.heading + np.arctan2(v_dev, floor),
-            v_lon=v_lon,
-            v_lat=frame.v_lat + v_dev,
-            accel_frame=accel,
-            heading_gain=floor + v_dev**2 / floor,
-        )
+        xy, heading, v_lon, v_lat, accel, gain = kernels.compose(
+            _contiguous(signals), frame.xy, frame.heading, frame.cos, frame.sin, frame.rate, frame.rate2, frame.v_lon,
+            frame.v_lat, frame.acc_frame, self._floor)
+        return Composition(xy=xy, heading=heading, v_lon=v_lon, v_lat=v_lat, accel_frame=accel, heading_gain=gain)
+
+
+def _contiguous(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+def _frame(xy, vel, acc, heading, cos, sin, rate, rate2, v_lon, v_lat, acc_frame, ref_dev) -> Frame:
+    return Frame(xy=xy, vel=vel, acc=acc, heading=heading, cos=cos, sin=sin, rate=rate, rate2=rate2, v_lon=v_lon,
+                 v_lat=v_lat, acc_frame=acc_frame, ref_dev=ref_dev)

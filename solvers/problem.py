@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from solvers import kernels
+
 __all__ = ["LON", "LAT", "GroupSpec", "RowGroup", "ComfortQP", "integration_maps"]
 
 LON, LAT = 0, 1
@@ -99,6 +101,8 @@ class ComfortQP:
         self.k = k = steps + 1
         self.dt_s = dt_s
         self.pos_map, self.vel_map = integration_maps(k, dt_s)
+        maps = kernels.banded(self.pos_map, self.vel_map)
+        self._integration = (maps.matrices, maps.band)
         self.free = (np.arange(1, k), np.arange(k))
         """Free accelerations of LON (a_0 = 0 fixed) and LAT."""
         self.signal_maps = [np.vstack([self.pos_map[:, f], self.vel_map[:, f], np.eye(k)[:, f]]) for f in self.free]
@@ -174,8 +178,9 @@ class ComfortQP:
         return self._f_map @ np.concatenate([ref_m.T.reshape(-1), accel_offset.T.reshape(-1)])
 
     def signals(self, accel: np.ndarray) -> np.ndarray:
-        """(2, 3, K) [block][pos, vel, acc][k] of the accelerations (K, 2) (columns LON, LAT)."""
-        return np.stack([self.pos_map @ accel, self.vel_map @ accel, accel]).transpose(2, 0, 1)
+        """(2, 3, K) [block][pos, vel, acc][k] of the accelerations (K, 2) (columns LON, LAT):
+        ``pos_map @ accel``, ``vel_map @ accel`` and ``accel`` (`solvers.kernels.signals`)."""
+        return kernels.signals(np.ascontiguousarray(accel, dtype=np.float64), *self._integration)
 
     def closed_form(self, f: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
         """The condensed variables of the optimum where no row binds: ``−H⁻¹f`` if it meets every
@@ -204,9 +209,6 @@ class ComfortQP:
                   excess: np.ndarray) -> float:
         """The QP's cost at `signals`, with the constant term that makes it a sum of squares and
         the soft rows' penalty for their `excess` (back ends agree on this number)."""
-        acc = (signals[:, 2].T + accel_offset).ravel()
-        jerk = (acc[2:] - acc[:-2]) / self.dt_s  # raveled (K, 2): sample k + 1 is two entries after k
-        dev = (signals[:, 0].T - ref_m).ravel()
-        value = self.w_ref * (dev @ dev) + self.w_acc * (acc @ acc) + self.w_jerk * (jerk @ jerk)
-        return float(value + 0.5 * ((self.weights * excess) @ excess))
+        return kernels.objective(signals, ref_m, accel_offset, self.weights, excess, self.w_ref, self.w_acc,
+                                 self.w_jerk, self.dt_s)
 

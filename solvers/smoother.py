@@ -75,7 +75,8 @@ others go to the back end. A call changes only q, l and u; the matrices are buil
 refactorises only where its adaptive rho changes, DAQP keeps its factorisation), and the previous
 solution is always a valid warm start. The QP cannot be infeasible (every row that could conflict
 with the initial state is soft), so a request outside the comfort bounds gets a best-effort smooth
-result with ``comfort_ok=False``, never the raw input.
+result with ``comfort_ok=False``, never the raw input. The per-call arithmetic of steps 2, 4 and 5
+(base and frame, composition, comfort check) runs compiled (`solvers.kernels`).
 """
 
 from __future__ import annotations
@@ -85,10 +86,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solvers import kernels
 from solvers.backends import BackendSolution, make_backend
 from solvers.comfort import (ABS_METRICS, ACCEL_WINDOW, JERK_WINDOW, SERIES, YAW_ACCEL_WINDOW, ComfortBounds,
-                             comfort_operators, comfort_violations, metrics_of_series, raw_body_accel,
-                             series_from_raw)
+                             comfort_operators)
 from solvers.config import SmootherConfig
 from solvers.frenet import BaseFit, Composition, Frame
 from solvers.problem import LAT, LON, ComfortQP, GroupSpec
@@ -122,6 +123,7 @@ _COLUMN = {"lon_accel_min_mps2": 0, "lon_accel_max_mps2": 0, **{name: SERIES.ind
 _LAT_JERK = 6
 _HUGE = 1e20
 """Vector entries beyond this stop the passes (OSQP reads 1e30 as infinite)."""
+_NO_HISTORY = np.empty((0, 3))
 
 
 @dataclass(frozen=True)
@@ -216,7 +218,7 @@ class _Mode:
                       b.yaw_accel_radps2 * _SPEED_NOMINAL_MPS),
         ]
         self.qp = qp = ComfortQP(cfg.steps, cfg.dt_s, cfg.w_ref, cfg.w_acc, cfg.w_jerk, specs)
-        self.ops = ops
+        self.metric_ops = kernels.metric_operators(n_history + k, cfg.dt_s)
         self.backend = make_backend(cfg.backend, qp, cfg.osqp, cfg.daqp, cfg.backend_eps)
         g = qp.groups
         m = smoother._margin
@@ -252,6 +254,10 @@ class KinematicSmoother:
         self._margin = m = bounds.scaled(cfg.comfort_margin)
         self._lat_jerk = float(np.sqrt(max(m.jerk_mps3**2 - m.lon_jerk_mps3**2, 0.0)))
         self._t = np.arange(k) * cfg.dt_s
+        self._limits = np.array([getattr(bounds, name) for name in kernels.METRICS])
+        self._inward = np.where(np.arange(len(kernels.METRICS)) == 0, 1.0, -1.0)
+        """A metric is inside its bound where ``inward · (value − limit) > 0`` (the minimum above, the
+        rest below)."""
         self._modes: dict[int, _Mode] = {}
         gradient = comfort_operators(k, cfg.dt_s).gradient
         self._mode(0)
@@ -287,7 +293,8 @@ class KinematicSmoother:
         if turn:
             poses, history = _rotated(poses, -turn), None if history is None else _rotated(history, -turn)
         mode = self._mode(0 if history is None else len(history))
-        ref_xy, ref_heading = dense_reference(poses, step, InitialState(ego.speed_mps, ego.accel_mps2), cfg.dt_s)
+        rotated_ego = InitialState(ego.speed_mps, ego.accel_mps2) if turn else ego  # heading 0 in the start frame
+        ref_xy, ref_heading = dense_reference(poses, step, rotated_ego, cfg.dt_s)
         frame = self._base.frame(ref_xy, ref_heading, ego.speed_mps, ego.accel_mps2)
         lower, upper = mode.lower.copy(), mode.upper.copy()
         lower[mode.lon_accel], upper[mode.lon_accel] = self._lon_accel_bounds(ego.accel_mps2)
@@ -351,22 +358,26 @@ class KinematicSmoother:
 
     def _evaluate(self, mode: _Mode, frame: Frame, accel: np.ndarray | None, history: np.ndarray | None) -> _Pass:
         """Compose the QP's accelerations ((K, 2), None: the base) with the frame and run the
-        exact comfort check (history first)."""
+        exact comfort check (history first; `solvers.kernels.comfort_series`)."""
         signals = None if accel is None else mode.qp.signals(accel)
         comp = self._base.compose(frame, signals)
-        xy, heading = comp.xy, comp.heading
-        if history is not None:
-            past = history[:, 2] + 2.0 * np.pi * np.round((heading[0] - history[-1, 2]) / (2.0 * np.pi))
-            xy, heading = np.vstack([history[:, :2], xy]), np.concatenate([past, heading])
-        lon_raw, lat_raw = raw_body_accel(mode.ops, xy, heading)
-        series = series_from_raw(mode.ops, lon_raw, lat_raw, heading)
-        metrics = metrics_of_series(series)
-        bad = comfort_violations(metrics, self.bounds)
-        future = metrics if history is None else metrics_of_series(series[mode.n_history:])
-        pending = bad if history is None else comfort_violations(future, self.bounds)
-        excess = sum(max(0.0, future[name] / getattr(self.bounds, name) - 1.0) for name in pending)
+        series, everywhere, future = kernels.comfort_series(mode.metric_ops.matrices, mode.metric_ops.band,
+                                                            _NO_HISTORY if history is None else history, comp.xy,
+                                                            comp.heading)
+        metrics = dict(zip(kernels.METRICS, everywhere.tolist()))
+        bad = self._outside(everywhere)
+        pending = bad if history is None else self._outside(future)
+        excess = 0.0
+        if pending:
+            ratio = dict(zip(kernels.METRICS, (future / self._limits - 1.0).tolist()))
+            excess = sum(max(0.0, ratio[name]) for name in pending)
         free = None if accel is None else mode.qp.free_of(accel)
         return _Pass(frame, signals, free, comp, series, metrics, bad, pending, excess)
+
+    def _outside(self, values: np.ndarray) -> list[str]:
+        """`solvers.comfort.comfort_violations` of a metric vector (`solvers.kernels.METRICS` order)."""
+        inside = self._inward * (values - self._limits) > 0.0  # False for NaN
+        return [name for name, ok in zip(kernels.METRICS, inside.tolist()) if not ok]
 
     def _frame_along(self, solved: _Pass, ref_xy: np.ndarray, ref_heading: np.ndarray) -> Frame:
         """The frame of a solved pass's trajectory: the next pass works about it, so its
@@ -381,7 +392,7 @@ class KinematicSmoother:
         qp, h = mode.qp, mode.n_history
         comp, series, frame = lin.comp, lin.series, lin.frame
         if lin.signals is None:
-            pos, offset, rows = np.zeros((2, self._k)), comp.accel_frame, 0.0
+            pos, offset, rows = np.zeros((2, self._k)), comp.accel_frame, np.zeros(qp.m)
         else:
             pos = lin.signals[:, 0]
             offset, rows = comp.accel_frame - lin.signals[:, 2].T, qp.row_values(lin.free)
@@ -391,13 +402,8 @@ class KinematicSmoother:
             pos[LAT, 1:] - frame.ref_dev[1:, 1], future[:, 1], future[:, _LAT_JERK], comp.v_lat[1:], future[:, 4],
             future[:, 5]])
         slip = self.config.max_slip * (np.maximum(comp.v_lon[1:], 0.0) + _SLIP_SPEED_MPS)
-        lo, hi = lo.copy(), hi.copy()
-        lo[mode.sideslip] *= slip
-        hi[mode.sideslip] *= slip
-        scale = qp.inv_nominal.copy()
-        scale[mode.yaw].reshape(2, -1)[:] *= comp.heading_gain
-        with np.errstate(invalid="ignore"):
-            lower, upper = scale * (lo - value) + rows, scale * (hi - value) + rows
+        lower, upper = kernels.row_bounds(value, lo, hi, qp.inv_nominal, rows, mode.sideslip.start, slip,
+                                          mode.yaw.start, comp.heading_gain)
         return qp.linear_cost(frame.ref_dev, offset), lower, upper, offset
 
     def _tighten(self, mode: _Mode, scales: np.ndarray, current: _Pass) -> bool:

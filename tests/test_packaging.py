@@ -80,7 +80,8 @@ def test_installed_wheel_plans_with_its_shipped_files(tmp_path, data_dir):
 
 def test_kernels_import_where_no_cache_folder_is_writable(tmp_path):
     """numba refuses to import a `cache=True` kernel when neither the source folder nor the user cache
-    folder can be written; the package then points NUMBA_CACHE_DIR at a writable folder."""
+    folder can be written; each package (`hybridplan`, and `solvers` imported alone) then points
+    NUMBA_CACHE_DIR at a writable folder."""
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     for name in ("pyproject.toml", "hybridplan", "solvers", "configs"):
@@ -89,16 +90,18 @@ def test_kernels_import_where_no_cache_folder_is_writable(tmp_path):
             shutil.copytree(path, pkg / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
             shutil.copy(path, pkg / name)
-    for name in ("scoring", "sim"):
-        (pkg / "hybridplan" / name / "__pycache__").write_text("")   # a file: the folder cannot be made
+    for folder in ("hybridplan", "hybridplan/scoring", "hybridplan/sim", "solvers"):
+        (pkg / folder / "__pycache__").write_text("")   # a file: the folder cannot be made
     blocked = tmp_path / "blocked"
     blocked.write_text("")
     (tmp_path / "tmp").mkdir()
     env = {**os.environ, "HOME": str(blocked / "home"), "XDG_CACHE_HOME": str(blocked / "cache"),
            "TMPDIR": str(tmp_path / "tmp")}
     env.pop("NUMBA_CACHE_DIR", None)
-    proc = subprocess.run([sys.executable, "-c", "import os, hybridplan.scoring.geometry, hybridplan.sim.tracker; "
-                           "print(os.environ['NUMBA_CACHE_DIR'])"], cwd=pkg, env=env, capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.strip().startswith(str(tmp_path / "tmp" / "hybridplan-numba-"))
+    for script in ("import os, hybridplan.scoring.geometry, hybridplan.sim.tracker",
+                   "import os, numpy as np, solvers; solvers.KinematicSmoother().smooth(np.zeros((8, 3)), "
+                   "solvers.InitialState(0.0, 0.0))"):   # the smoother's kernels alone, without hybridplan
+        proc = subprocess.run([sys.executable, "-c", script + "; print(os.environ['NUMBA_CACHE_DIR'])"], cwd=pkg,
+                              env=env, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert proc.stdout.strip().startswith(str(tmp_path / "tmp" / "hybridplan-numba-"))

@@ -1,11 +1,13 @@
-"""Where numba keeps the compiled scorer and tracker kernels (`@njit(cache=True)`).
+"""Where numba keeps the compiled kernels (`@njit(cache=True)`) of `solvers` and `hybridplan`.
 
-Compiling them takes 5-15 s, so numba caches the machine code beside the sources (`__pycache__`
-of `hybridplan/scoring` and `hybridplan/sim`): the first `plan()` after an install is slow, every
-later process loads the cache (about 0.5 s). Where those folders cannot be written (a read-only
-install) and no folder is named in `NUMBA_CACHE_DIR`, this module points `NUMBA_CACHE_DIR` at the
-first writable of `$XDG_CACHE_HOME/hybridplan/numba` (default `~/.cache`) and a folder in the
-system temp directory; numba itself would refuse to import a cached kernel with no writable folder.
+Compiling them takes seconds (the scorer's and tracker's 5-15 s), so numba caches the machine code
+beside the sources (the `__pycache__` folders of the packages that hold kernels): the first call
+after an install is slow, every later process loads the cache (about 0.5 s). Where those folders
+cannot be written (a read-only install) and no folder is named in `NUMBA_CACHE_DIR`,
+`ensure_kernel_cache` points `NUMBA_CACHE_DIR` at the first writable of
+`$XDG_CACHE_HOME/hybridplan/numba` (default `~/.cache`) and a folder in the system temp directory;
+numba itself would refuse to import a cached kernel with no writable folder. `import solvers` runs
+it for this package's folder, `import hybridplan` for its own.
 """
 
 from __future__ import annotations
@@ -16,9 +18,9 @@ import sys
 import tempfile
 import warnings
 from pathlib import Path
+from typing import Iterable
 
 ENV_VAR = "NUMBA_CACHE_DIR"
-_KERNEL_PACKAGES = ("scoring", "sim")
 
 
 def _writable(folder: Path) -> bool:
@@ -39,13 +41,13 @@ def _fallback_folders() -> list[Path]:
     return [Path(cache_home) / "hybridplan" / "numba", Path(tempfile.gettempdir()) / f"hybridplan-numba-{user}"]
 
 
-def ensure_kernel_cache() -> Path | None:
-    """Make sure numba has a writable cache folder; returns the folder set in `NUMBA_CACHE_DIR`, or None
-    when the in-tree `__pycache__` folders are used."""
+def ensure_kernel_cache(folders: Iterable[Path]) -> Path | None:
+    """Make sure numba has a writable cache folder for kernels kept in `folders` (the `__pycache__`
+    folders beside their sources); returns the folder set in `NUMBA_CACHE_DIR`, or None when those
+    in-tree folders are used."""
     if os.environ.get(ENV_VAR):
         return Path(os.environ[ENV_VAR])
-    package = Path(__file__).resolve().parent
-    if all(_writable(package / name / "__pycache__") for name in _KERNEL_PACKAGES):
+    if all(_writable(Path(folder)) for folder in folders):
         return None
     for folder in _fallback_folders():
         if _writable(folder):
