@@ -7,7 +7,7 @@ dispatch for a few hundred flops; here the same arithmetic runs as compiled loop
 * `signals`, `compose`, `rotate`: a QP solution's signals and the trajectory they stand for in a
   frame, and frame vectors in the start frame; `row_bounds`, `objective`: a pass's row bounds and
   the QP's cost of a solution;
-* `comfort_series`: the HC metric's series (`solvers.comfort.series_from_raw` of
+* `comfort_check`: the HC metric's series (`solvers.comfort.series_from_raw` of
   `raw_body_accel`, history first) and its extremes, in and after the history.
 
 The formulas are those of `solvers.frenet` and `solvers.comfort` (whose docstrings state them);
@@ -28,11 +28,11 @@ from numba import njit
 from solvers.comfort import comfort_operators
 
 __all__ = ["BandedOperators", "banded", "metric_operators", "base_frame", "frame_along", "signals", "compose",
-           "row_bounds", "objective", "rotate", "comfort_series"]
+           "row_bounds", "objective", "rotate", "comfort_check"]
 
 METRICS = ("lon_accel_min_mps2", "lon_accel_max_mps2", "lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3",
            "yaw_rate_radps", "yaw_accel_radps2")
-"""The order of the metric vectors `comfort_series` returns (the keys of `comfort_metrics`)."""
+"""The order of the metric vectors `comfort_check` returns (the keys of `comfort_metrics`)."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ def banded(*matrices: np.ndarray) -> BandedOperators:
 
 @lru_cache(maxsize=32)
 def metric_operators(n: int, dt_s: float) -> BandedOperators:
-    """The HC metric's maps for n samples, in `comfort_series`'s order: second gradient, acceleration
+    """The HC metric's maps for n samples, in `comfort_check`'s order: second gradient, acceleration
     smoothing, jerk, yaw rate, yaw acceleration (`solvers.comfort.comfort_operators`)."""
     ops = comfort_operators(n, dt_s)
     return banded(ops.second, ops.accel_smooth, ops.jerk, ops.yaw_rate, ops.yaw_accel)
@@ -215,25 +215,27 @@ def rotate(cos, sin, vectors):
 
 @njit(cache=True)
 def _extremes(series, start, out):
-    """The metric vector (`METRICS` order) of the series' rows from `start` on."""
+    """The metric vector (`METRICS` order) of the series' rows from `start` on; NaN propagates, as in
+    np.min / np.max."""
     out[0], out[1] = np.inf, -np.inf
     for j in range(2, 7):
         out[j] = 0.0
     for r in range(start, series.shape[0]):
-        out[0] = min(out[0], series[r, 0])
-        out[1] = max(out[1], series[r, 0])
-        for j in range(1, 6):
-            out[j + 1] = max(out[j + 1], abs(series[r, j]))
-    for r in range(start, series.shape[0]):  # NaN propagates, as in np.min / np.max
-        if np.isnan(series[r, 0]):
+        lon = series[r, 0]
+        if np.isnan(lon) or np.isnan(out[0]):
             out[0], out[1] = np.nan, np.nan
+        else:
+            out[0], out[1] = min(out[0], lon), max(out[1], lon)
         for j in range(1, 6):
-            if np.isnan(series[r, j]):
+            value = abs(series[r, j])
+            if np.isnan(value) or np.isnan(out[j + 1]):
                 out[j + 1] = np.nan
+            else:
+                out[j + 1] = max(out[j + 1], value)
 
 
 @njit(cache=True)
-def comfort_series(operators, band, history_xyh, xy, heading):
+def comfort_check(operators, band, history_xyh, xy, heading):
     """The HC series of the trajectory (K, 2) and unwrapped heading (K,), with the (H, 3) history
     (H may be 0) first, its headings moved by the whole turns that meet the trajectory's first:
     ((H + K, 7) `series_from_raw` columns, the metric vector of all rows, of the rows from t0)."""

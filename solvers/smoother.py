@@ -358,10 +358,10 @@ class KinematicSmoother:
 
     def _evaluate(self, mode: _Mode, frame: Frame, accel: np.ndarray | None, history: np.ndarray | None) -> _Pass:
         """Compose the QP's accelerations ((K, 2), None: the base) with the frame and run the
-        exact comfort check (history first; `solvers.kernels.comfort_series`)."""
+        exact comfort check (history first; `solvers.kernels.comfort_check`)."""
         signals = None if accel is None else mode.qp.signals(accel)
         comp = self._base.compose(frame, signals)
-        series, everywhere, future = kernels.comfort_series(mode.metric_ops.matrices, mode.metric_ops.band,
+        series, everywhere, future = kernels.comfort_check(mode.metric_ops.matrices, mode.metric_ops.band,
                                                             _NO_HISTORY if history is None else history, comp.xy,
                                                             comp.heading)
         metrics = dict(zip(kernels.METRICS, everywhere.tolist()))

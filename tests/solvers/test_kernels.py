@@ -32,7 +32,7 @@ def test_banded_keeps_each_rows_span_of_nonzero_columns():
 def test_a_constant_acceleration_on_a_line_has_exactly_that_acceleration_and_no_jerk():
     xy = np.column_stack([5.0 * T + 0.5 * 1.2 * T**2, np.zeros(K)])
     ops = kernels.metric_operators(K, DT)
-    series, everywhere, future = kernels.comfort_series(ops.matrices, ops.band, np.empty((0, 3)), xy, np.zeros(K))
+    series, everywhere, future = kernels.comfort_check(ops.matrices, ops.band, np.empty((0, 3)), xy, np.zeros(K))
     np.testing.assert_allclose(series[:, 0], 1.2, atol=1e-9)
     np.testing.assert_allclose(series[:, 1:], 0.0, atol=1e-9)
     np.testing.assert_allclose(everywhere, [1.2, 1.2, 0, 0, 0, 0, 0], atol=1e-9)
@@ -45,7 +45,7 @@ def test_the_comfort_series_is_the_hc_metric_with_the_history_first(n_history):
     xy, heading = _wavy(rng, n_history + K)
     history = np.column_stack([xy[:n_history], heading[:n_history] + 6.0 * np.pi])  # whole turns apart
     ops = kernels.metric_operators(n_history + K, DT)
-    series, everywhere, future = kernels.comfort_series(ops.matrices, ops.band, history, xy[n_history:],
+    series, everywhere, future = kernels.comfort_check(ops.matrices, ops.band, history, xy[n_history:],
                                                         heading[n_history:])
     numpy_ops = comfort_operators(n_history + K, DT)
     expected = series_from_raw(numpy_ops, *raw_body_accel(numpy_ops, xy, heading), heading)
@@ -60,7 +60,7 @@ def test_a_nan_sample_makes_its_metrics_nan():
     xy, heading = _wavy(np.random.default_rng(4), K)
     heading[20] = np.nan
     ops = kernels.metric_operators(K, DT)
-    _, everywhere, _ = kernels.comfort_series(ops.matrices, ops.band, np.empty((0, 3)), xy, heading)
+    _, everywhere, _ = kernels.comfort_check(ops.matrices, ops.band, np.empty((0, 3)), xy, heading)
     assert np.isnan(everywhere).all()   # the heading enters every body-frame quantity
 
 
