@@ -5,16 +5,17 @@ dispatch for a few hundred flops; here the same arithmetic runs as compiled loop
 
 * `base_frame` / `frame_along`: the base of `solvers.frenet.BaseFit` and its moving frame;
 * `signals`, `compose`, `rotate`: a QP solution's signals and the trajectory they stand for in a
-  frame, and frame vectors in the start frame; `row_bounds`, `objective`: a pass's row bounds and
-  the QP's cost of a solution;
+  frame, and frame vectors in the start frame; `row_bounds`, `row_excess`, `objective`: a pass's
+  row bounds, how far a solution leaves them, and the QP's cost of a solution;
+* `spline_reference`: the dense reference of `solvers.trajectory.dense_reference`;
 * `comfort_check`: the HC metric's series (`solvers.comfort.series_from_raw` of
   `raw_body_accel`, history first) and its extremes, in and after the history.
 
-The formulas are those of `solvers.frenet` and `solvers.comfort` (whose docstrings state them);
-`tests/solvers/test_kernels.py` holds each kernel equal to the numpy expressions. The metric's
-matrices are banded (Savitzky-Golay windows, the second gradient), so `banded` keeps, per row,
-the columns between its first and last nonzero. numba caches the machine code beside this file
-(`solvers.kernel_cache`).
+The formulas are those of `solvers.frenet`, `solvers.problem`, `solvers.trajectory` and
+`solvers.comfort` (whose docstrings state them); `tests/solvers/test_kernels.py` holds each kernel
+equal to the numpy expressions. The metric's matrices are banded (Savitzky-Golay windows, the second
+gradient), so `banded` keeps, per row, the columns between its first and last nonzero. numba caches
+the machine code beside this file (`solvers.kernel_cache`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from numba import njit
 from solvers.comfort import comfort_operators
 
 __all__ = ["BandedOperators", "banded", "metric_operators", "base_frame", "frame_along", "signals", "compose",
-           "row_bounds", "objective", "rotate", "comfort_check"]
+           "row_bounds", "row_excess", "objective", "rotate", "spline_reference", "comfort_check"]
 
 METRICS = ("lon_accel_min_mps2", "lon_accel_max_mps2", "lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3",
            "yaw_rate_radps", "yaw_accel_radps2")
@@ -71,6 +72,33 @@ def _apply(matrix, band, x, out):
         for c in range(band[r, 0], band[r, 1]):
             total += matrix[r, c] * x[c]
         out[r] = total
+
+
+@njit(cache=True)
+def spline_reference(position_map, heading_map, poses, speed_mps, heading_rad):
+    """`solvers.trajectory.dense_reference` through the spline maps: the knots (0, 0) and the poses' xy
+    (the initial slope the speed along `heading_rad`), and `heading_rad` then the poses' headings unwrapped
+    by turns of at most π: (positions (N+1, 2), heading (N+1,))."""
+    n = poses.shape[0]
+    knots_x, knots_y, knots_heading = np.zeros(n + 1), np.zeros(n + 1), np.empty(n + 1)
+    knots_heading[0] = heading_rad
+    previous, turned = heading_rad, 0.0
+    for i in range(n):
+        knots_x[i + 1], knots_y[i + 1] = poses[i, 0], poses[i, 1]
+        turned += (poses[i, 2] - previous + np.pi) % (2.0 * np.pi) - np.pi
+        knots_heading[i + 1] = heading_rad + turned
+        previous = poses[i, 2]
+    slope_x, slope_y = speed_mps * np.cos(heading_rad), speed_mps * np.sin(heading_rad)
+    k = position_map.shape[0]
+    xy, heading = np.empty((k, 2)), np.empty(k)
+    for r in range(k):
+        x, y, h = position_map[r, n + 1] * slope_x, position_map[r, n + 1] * slope_y, 0.0
+        for c in range(n + 1):
+            x += position_map[r, c] * knots_x[c]
+            y += position_map[r, c] * knots_y[c]
+            h += heading_map[r, c] * knots_heading[c]
+        xy[r, 0], xy[r, 1], heading[r] = x, y, h
+    return xy, heading
 
 
 @njit(cache=True)
@@ -179,6 +207,21 @@ def row_bounds(value, lo, hi, inv_nominal, rows, slip_start, slip, yaw_start, ga
         lower[r] = scale * (low - value[r]) + rows[r]
         upper[r] = scale * (high - value[r]) + rows[r]
     return lower, upper
+
+
+@njit(cache=True)
+def row_excess(rows, lower, upper, soft):
+    """How far each row's value lies outside its bounds (0 inside), and the largest over the hard and
+    over the soft rows (0 where there are none)."""
+    excess = np.empty(rows.shape[0])
+    hard_max, soft_max = 0.0, 0.0
+    for r in range(rows.shape[0]):
+        excess[r] = max(rows[r] - upper[r], lower[r] - rows[r], 0.0)
+        if soft[r]:
+            soft_max = max(soft_max, excess[r])
+        else:
+            hard_max = max(hard_max, excess[r])
+    return excess, hard_max, soft_max
 
 
 @njit(cache=True)

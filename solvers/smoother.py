@@ -433,8 +433,8 @@ class KinematicSmoother:
         _, lower, upper, offset = vectors
         qp, comp, frame = mode.qp, best.comp, best.frame
         signals = np.zeros((2, 3, self._k)) if best.signals is None else best.signals
-        rows = 0.0 if best.free is None else qp.row_values(best.free)
-        excess = np.maximum(np.maximum(rows - upper, lower - rows), 0.0)
+        rows = np.zeros(qp.m) if best.free is None else qp.row_values(best.free)
+        excess, hard_violation, soft_violation = kernels.row_excess(rows, lower, upper, qp.soft)
         xy, heading = comp.xy, comp.heading
         velocity = comp.world(frame, two_columns(comp.v_lon, comp.v_lat))
         accel = comp.world(frame, comp.accel_frame)
@@ -458,8 +458,8 @@ class KinematicSmoother:
             solve_time_s=solve_time_s,
             wall_time_s=time.perf_counter() - start,
             objective=qp.objective(signals, frame.ref_dev, offset, excess),
-            max_violation=float(np.max(excess[~qp.soft], initial=0.0)),
-            soft_violation=float(np.max(excess[qp.soft], initial=0.0)),
+            max_violation=hard_violation,
+            soft_violation=soft_violation,
             backend=mode.backend.name,
         )
 

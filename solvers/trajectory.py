@@ -11,6 +11,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from solvers.kernels import spline_reference
+
 __all__ = ["InitialState", "check_poses", "dense_reference", "wrap_angle"]
 
 
@@ -102,20 +104,15 @@ def dense_reference(poses: np.ndarray, step: int, ego: InitialState, dt_s: float
     """Reference on the grid t = 0, dt_s, ..., horizon: positions (N+1, 2) from a cubic spline in
     time through (0, 0) and the poses (initial slope = ego velocity, not-a-knot at the end), and
     the unwrapped heading (N+1,) from a not-a-knot cubic spline through heading0 and the poses'.
-    With step 1 the poses are the grid already and are used as they are."""
+    With step 1 the poses are the grid already and are used as they are; else the splines are fixed
+    linear maps of the knots (`_spline_operators`) applied by `solvers.kernels.spline_reference`."""
     n = len(poses)
-    knots_xy = np.zeros((n + 1, 2))
-    knots_xy[1:] = poses[:, :2]
-    knots_heading = np.empty(n + 1)
-    knots_heading[0] = ego.heading_rad
-    knots_heading[1:] = poses[:, 2]
-    turns = wrap_angle(knots_heading[1:] - knots_heading[:-1])
-    knots_heading[1:] = ego.heading_rad + np.cumsum(turns)
     if step == 1:
+        knots_xy = np.zeros((n + 1, 2))
+        knots_xy[1:] = poses[:, :2]
+        knots_heading = np.empty(n + 1)
+        knots_heading[0] = ego.heading_rad
+        knots_heading[1:] = ego.heading_rad + np.cumsum(wrap_angle(np.diff(poses[:, 2], prepend=ego.heading_rad)))
         return knots_xy, knots_heading
-    pos_op, head_op = _spline_operators(n + 1, step, step * n, dt_s)
-    c, s = np.cos(ego.heading_rad), np.sin(ego.heading_rad)
-    xy = pos_op[:, :-1] @ knots_xy
-    xy[:, 0] += pos_op[:, -1] * (ego.speed_mps * c)
-    xy[:, 1] += pos_op[:, -1] * (ego.speed_mps * s)
-    return xy, head_op @ knots_heading
+    return spline_reference(*_spline_operators(n + 1, step, step * n, dt_s), np.ascontiguousarray(poses),
+                            ego.speed_mps, ego.heading_rad)

@@ -9,6 +9,7 @@ from solvers import kernels
 from solvers.comfort import comfort_metrics, comfort_operators, metrics_of_series, raw_body_accel, series_from_raw
 from solvers.frenet import BaseFit
 from solvers.problem import integration_maps
+from solvers.trajectory import InitialState, dense_reference
 
 DT, K = 0.1, 41
 T = np.arange(K) * DT
@@ -114,3 +115,28 @@ def test_the_objective_adds_half_the_weighted_squared_excess():
     weights, excess = np.array([2.0, 0.0, 4.0]), np.array([0.5, 3.0, 1.0])
     value = kernels.objective(signals, np.zeros((K, 2)), np.zeros((K, 2)), weights, excess, 3.0, 1.0, 1.0, DT)
     assert value == pytest.approx(3.0 * K * 0.25 + 0.5 * (2.0 * 0.25 + 4.0 * 1.0))
+
+
+def test_the_dense_reference_passes_through_the_poses_and_unwraps_their_headings():
+    """`dense_reference` (the spline maps applied by `kernels.spline_reference`): a constant speed along
+    a line is reproduced exactly, the knots are met, and a heading crossing ±π comes out continuous."""
+    t_poses = 0.5 * np.arange(1, 9)
+    poses = np.column_stack([7.0 * t_poses, np.zeros(8), np.zeros(8)])
+    ref_xy, ref_heading = dense_reference(poses, 5, InitialState(7.0, 0.0), DT)
+    np.testing.assert_allclose(ref_xy, np.column_stack([7.0 * T, np.zeros(K)]), atol=1e-10)
+    np.testing.assert_allclose(ref_heading, 0.0, atol=1e-12)
+    rng = np.random.default_rng(6)
+    heading = np.pi - 0.2 + 0.05 * np.arange(1, 9)                           # crosses π between poses 4 and 5
+    poses = np.column_stack([rng.normal(size=(8, 2)).cumsum(axis=0), np.angle(np.exp(1j * heading))])
+    ref_xy, ref_heading = dense_reference(poses, 5, InitialState(3.0, 0.0, np.pi - 0.2), DT)
+    np.testing.assert_allclose(ref_xy[5::5], poses[:, :2], atol=1e-10)
+    np.testing.assert_allclose(ref_heading[5::5], heading, atol=1e-10)
+    assert ref_heading[0] == pytest.approx(np.pi - 0.2)
+
+
+def test_the_row_excess_is_the_distance_outside_the_bounds_per_kind_of_row():
+    rows = np.array([0.5, 2.0, -3.0, 1.0])
+    lower, upper = np.array([0.0, -1.0, -1.0, -np.inf]), np.array([1.0, 1.5, 1.0, np.inf])
+    excess, hard, soft = kernels.row_excess(rows, lower, upper, np.array([True, True, False, False]))
+    np.testing.assert_allclose(excess, [0.0, 0.5, 2.0, 0.0])
+    assert (hard, soft) == (2.0, 0.5)
