@@ -82,7 +82,13 @@ def check_poses(xyh, dt_s: float | None, horizon_s: float, grid_dt_s: float) -> 
 @lru_cache(maxsize=16)
 def _spline_operators(n_knots: int, knot_step: int, steps: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear maps from knot data to the dense grid, built once: positions from (knot values,
-    initial slope) as a (steps+1, n_knots+1) matrix, headings from knot values (steps+1, n_knots)."""
+    initial slope) as a (steps+1, n_knots+1) matrix, headings from knot values (steps+1, n_knots).
+    With knot_step 1 the knots are the grid: the maps pick them as they are."""
+    if knot_step == 1:
+        pos, head = np.eye(steps + 1, n_knots + 1), np.eye(steps + 1, n_knots)
+        pos.setflags(write=False)
+        head.setflags(write=False)
+        return pos, head
     from scipy.interpolate import CubicSpline  # here: scipy.interpolate takes half a second to import
 
     t_knots = np.arange(n_knots) * knot_step * dt_s
@@ -104,15 +110,8 @@ def dense_reference(poses: np.ndarray, step: int, ego: InitialState, dt_s: float
     """Reference on the grid t = 0, dt_s, ..., horizon: positions (N+1, 2) from a cubic spline in
     time through (0, 0) and the poses (initial slope = ego velocity, not-a-knot at the end), and
     the unwrapped heading (N+1,) from a not-a-knot cubic spline through heading0 and the poses'.
-    With step 1 the poses are the grid already and are used as they are; else the splines are fixed
-    linear maps of the knots (`_spline_operators`) applied by `solvers.kernels.spline_reference`."""
+    With step 1 the poses are the grid already and are used as they are. The splines are fixed linear
+    maps of the knots (`_spline_operators`), applied by `solvers.kernels.spline_reference`."""
     n = len(poses)
-    if step == 1:
-        knots_xy = np.zeros((n + 1, 2))
-        knots_xy[1:] = poses[:, :2]
-        knots_heading = np.empty(n + 1)
-        knots_heading[0] = ego.heading_rad
-        knots_heading[1:] = ego.heading_rad + np.cumsum(wrap_angle(np.diff(poses[:, 2], prepend=ego.heading_rad)))
-        return knots_xy, knots_heading
     return spline_reference(*_spline_operators(n + 1, step, step * n, dt_s), np.ascontiguousarray(poses),
                             ego.speed_mps, ego.heading_rad)

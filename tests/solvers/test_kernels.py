@@ -119,7 +119,8 @@ def test_the_objective_adds_half_the_weighted_squared_excess():
 
 def test_the_dense_reference_passes_through_the_poses_and_unwraps_their_headings():
     """`dense_reference` (the spline maps applied by `kernels.spline_reference`): a constant speed along
-    a line is reproduced exactly, the knots are met, and a heading crossing ±π comes out continuous."""
+    a line is reproduced exactly, the knots are met, a heading crossing ±π comes out continuous, and
+    poses on the grid itself come back as they are."""
     t_poses = 0.5 * np.arange(1, 9)
     poses = np.column_stack([7.0 * t_poses, np.zeros(8), np.zeros(8)])
     ref_xy, ref_heading = dense_reference(poses, 5, InitialState(7.0, 0.0), DT)
@@ -132,6 +133,10 @@ def test_the_dense_reference_passes_through_the_poses_and_unwraps_their_headings
     np.testing.assert_allclose(ref_xy[5::5], poses[:, :2], atol=1e-10)
     np.testing.assert_allclose(ref_heading[5::5], heading, atol=1e-10)
     assert ref_heading[0] == pytest.approx(np.pi - 0.2)
+    grid = np.column_stack([rng.normal(size=(K - 1, 2)), np.full(K - 1, 0.4)])   # poses on the 0.1 s grid
+    ref_xy, ref_heading = dense_reference(grid, 1, InitialState(3.0, 0.0, 0.3), DT)
+    np.testing.assert_array_equal(ref_xy[1:], grid[:, :2])
+    np.testing.assert_allclose(ref_heading, np.r_[0.3, np.full(K - 1, 0.4)], atol=1e-15)
 
 
 def test_the_row_excess_is_the_distance_outside_the_bounds_per_kind_of_row():
