@@ -26,13 +26,12 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from solvers.comfort import comfort_operators
+from solvers.comfort import ABS_METRICS, comfort_operators
 
 __all__ = ["BandedOperators", "banded", "metric_operators", "base_frame", "frame_along", "signals", "compose",
            "row_bounds", "row_excess", "objective", "rotate", "spline_reference", "comfort_check"]
 
-METRICS = ("lon_accel_min_mps2", "lon_accel_max_mps2", "lat_accel_mps2", "jerk_mps3", "lon_jerk_mps3",
-           "yaw_rate_radps", "yaw_accel_radps2")
+METRICS = ("lon_accel_min_mps2", "lon_accel_max_mps2", *ABS_METRICS)
 """The order of the metric vectors `comfort_check` returns (the keys of `comfort_metrics`)."""
 
 

@@ -89,7 +89,7 @@ import numpy as np
 from solvers import kernels
 from solvers.backends import BackendSolution, make_backend
 from solvers.comfort import (ABS_METRICS, ACCEL_WINDOW, JERK_WINDOW, SERIES, YAW_ACCEL_WINDOW, ComfortBounds,
-                             comfort_operators)
+                             comfort_operators, comfort_violations)
 from solvers.config import SmootherConfig
 from solvers.frenet import BaseFit, Composition, Frame
 from solvers.problem import LAT, LON, ComfortQP, GroupSpec
@@ -254,10 +254,6 @@ class KinematicSmoother:
         self._margin = m = bounds.scaled(cfg.comfort_margin)
         self._lat_jerk = float(np.sqrt(max(m.jerk_mps3**2 - m.lon_jerk_mps3**2, 0.0)))
         self._t = np.arange(k) * cfg.dt_s
-        self._limits = np.array([getattr(bounds, name) for name in kernels.METRICS])
-        self._inward = np.where(np.arange(len(kernels.METRICS)) == 0, 1.0, -1.0)
-        """A metric is inside its bound where ``inward · (value − limit) > 0`` (the minimum above, the
-        rest below)."""
         self._modes: dict[int, _Mode] = {}
         gradient = comfort_operators(k, cfg.dt_s).gradient
         self._mode(0)
@@ -365,19 +361,12 @@ class KinematicSmoother:
                                                             _NO_HISTORY if history is None else history, comp.xy,
                                                             comp.heading)
         metrics = dict(zip(kernels.METRICS, everywhere.tolist()))
-        bad = self._outside(everywhere)
-        pending = bad if history is None else self._outside(future)
-        excess = 0.0
-        if pending:
-            ratio = dict(zip(kernels.METRICS, (future / self._limits - 1.0).tolist()))
-            excess = sum(max(0.0, ratio[name]) for name in pending)
+        bad = comfort_violations(metrics, self.bounds)
+        future = metrics if history is None else dict(zip(kernels.METRICS, future.tolist()))
+        pending = bad if history is None else comfort_violations(future, self.bounds)
+        excess = sum(max(0.0, future[name] / getattr(self.bounds, name) - 1.0) for name in pending)
         free = None if accel is None else mode.qp.free_of(accel)
         return _Pass(frame, signals, free, comp, series, metrics, bad, pending, excess)
-
-    def _outside(self, values: np.ndarray) -> list[str]:
-        """`solvers.comfort.comfort_violations` of a metric vector (`solvers.kernels.METRICS` order)."""
-        inside = self._inward * (values - self._limits) > 0.0  # False for NaN
-        return [name for name, ok in zip(kernels.METRICS, inside.tolist()) if not ok]
 
     def _frame_along(self, solved: _Pass, ref_xy: np.ndarray, ref_heading: np.ndarray) -> Frame:
         """The frame of a solved pass's trajectory: the next pass works about it, so its
