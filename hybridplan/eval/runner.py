@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from hybridplan.config import CONFIG_DIR, load_config, to_dict
 from hybridplan.data.cache import SampleRow, SceneCache, build_cache
+from hybridplan.data.record import DataError
 from hybridplan.eval.output import EvalError, RunFolder
 from hybridplan.eval.subsets import FAMILIES, family_of, hard_subset, parse_split, sample_id
 from hybridplan.planner import METRICS
@@ -36,8 +37,11 @@ from hybridplan.scene import Scene
 from hybridplan.scoring import apply_human_filter
 
 CHUNK = 8
-ROW_FIELDS = ("sample", "map", "family", "planner", *METRICS, "latency_ms", "has_previous", "fallbacks", "error")
-"""Columns of `per_sample.csv`, one row per sample and planner."""
+ROW_FIELDS = ("sample", "map", "family", "planner", *METRICS, "latency_ms", "has_previous", "previous_error",
+              "fallbacks", "error")
+"""Columns of `per_sample.csv`, one row per sample and planner. `previous_error`: why the sample 0.5 s
+earlier does not build where the ego is recorded for it (the sample is then scored without a previous
+plan: EC left out), else empty."""
 PARENT_POLL_S = 0.5
 
 
@@ -97,7 +101,10 @@ class _Worker:
 
     def run(self, row: SampleRow) -> list[dict]:
         scene = self.cache.scene(row)
-        prev = self.cache.previous(scene)
+        try:
+            prev, prev_error = self.cache.previous(scene), ""
+        except DataError as exc:  # e.g. the ego's path 0.5 s earlier leaves the map: this sample still counts
+            prev, prev_error = None, str(exc)
         truth = scene.require_truth()
         human_prev = None if prev is None else scene.from_frame_of(prev, prev.require_truth().ego_future_xyh)
         human = self._score(scene, truth.ego_future_xyh, human_prev)
@@ -126,7 +133,8 @@ class _Worker:
             sub = {m.upper(): v for m, v in table.row(0).items()}
             out.append({"sample": sample_id(row), "map": row.map_name, "family": family_of(row),
                         "planner": planner.name, **{m: sub[m] for m in METRICS}, "latency_ms": latency_ms,
-                        "has_previous": prev is not None, "fallbacks": ";".join(planner.notes()), "error": error})
+                        "has_previous": prev is not None, "previous_error": prev_error,
+                        "fallbacks": ";".join(planner.notes()), "error": error})
         return out
 
 
@@ -416,8 +424,10 @@ def run_from_args(args: Namespace) -> int:
             raise
         results = aggregate(per_sample, specs)
         results["families"] = aggregate_by_family(per_sample, specs)
+        no_previous = {r["sample"]: r["previous_error"] for r in per_sample if r["previous_error"]}
         results["run"] = {"data": str(args.data), "split": split, "samples": len(rows), "workers": args.workers,
-                          "backend": args.backend, "wall_s": round(wall, 1), "status": "complete"}
+                          "backend": args.backend, "wall_s": round(wall, 1), "status": "complete",
+                          "previous_unbuildable": len(no_previous)}
         markdown = markdown_table(results, title, labels)
         summary = seed_summary(results, labels, title)
         if summary:
@@ -426,6 +436,9 @@ def run_from_args(args: Namespace) -> int:
             markdown += "\n\n" + family_table(results["families"], title, labels)
         folder.finish(results, markdown)
         print(markdown)
+        if no_previous:
+            print(f"{len(no_previous)} samples scored without a previous plan (EC left out): the sample 0.5 s "
+                  f"earlier does not build (per_sample.csv previous_error; first: {next(iter(no_previous.values()))})")
         print(f"{len(rows)} samples × {len(specs)} planners in {wall:.1f} s; wrote {folder.path}/results.json, "
               "results.md, per_sample.csv, run.json")
         if args.figures:

@@ -152,6 +152,34 @@ def test_results_count_the_fallbacks_of_each_planner():
     assert got["fallbacks"] == {"model_failed": 2, "smoother_failed": 1} and got["samples"] == 3
 
 
+def test_a_sample_whose_previous_window_does_not_build_is_scored_without_it(muc_cache, tmp_path, capsys,
+                                                                             monkeypatch):
+    """The sample 0.5 s earlier can fail to build where the sample itself builds (on SinD's train split the
+    ego's path 0.5 s earlier lies on no lanelet once): the evaluation goes on, scores that sample without a
+    previous plan (EC left out, as for a sample with no earlier window), and says so per sample and in all."""
+    from hybridplan.data.record import DataError
+
+    real = SceneCache.previous
+    bad = muc_cache.split("test")[0]
+
+    def previous(self, scene):
+        if scene.t0_step == bad.t0_step and scene.ego_track_id == bad.ego_id and scene.scene_id.startswith(bad.stem):
+            raise DataError(f"{bad.stem}: ego {bad.ego_id} at step {bad.t0_step - 5}: the ego future lies on no lanelet")
+        return real(self, scene)
+
+    monkeypatch.setattr(SceneCache, "previous", previous)
+    rc, out, err = _eval(capsys, "--data", str(muc_cache.root), "--split", "test", "--max-samples", "3",
+                         "--planners", "constant_velocity", "--out", str(tmp_path / "o"))
+    assert rc == 0, err
+    rows = {r["sample"]: r for r in _rows(tmp_path / "o" / "per_sample.csv")}
+    assert len(rows) == 3
+    hit = rows[f"{bad.stem}:{bad.ego_id}:{bad.t0_step}"]
+    assert hit["has_previous"] == "False" and "lies on no lanelet" in hit["previous_error"] and not hit["error"]
+    assert all(r["previous_error"] == "" for r in rows.values() if r is not hit)
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["run"]["previous_unbuildable"] == 1
+    assert "1 samples scored without a previous plan" in out and "lies on no lanelet" in out
+
+
 # ---------------------------------------------------------------- issue #15: output folder, model, signals
 @pytest.mark.parametrize("make_out", [lambda tmp: tmp / "a_file", lambda tmp: tmp / "a_file" / "below"])
 def test_bad_output_folder_fails_before_any_work(make_out, muc_xml, tmp_path, capsys):
