@@ -103,7 +103,7 @@ class _Worker:
         scene = self.cache.scene(row)
         try:
             prev, prev_error = self.cache.previous(scene), ""
-        except DataError as exc:  # e.g. the ego's path 0.5 s earlier leaves the map: this sample still counts
+        except DataError as exc:  # e.g. the ego's path from 0.5 s earlier lies on no lanelet: this sample counts
             prev, prev_error = None, str(exc)
         truth = scene.require_truth()
         human_prev = None if prev is None else scene.from_frame_of(prev, prev.require_truth().ego_future_xyh)

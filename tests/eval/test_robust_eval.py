@@ -161,9 +161,10 @@ def test_a_sample_whose_previous_window_does_not_build_is_scored_without_it(muc_
 
     real = SceneCache.previous
     bad = muc_cache.split("test")[0]
+    bad_id = f"{bad.stem}:{bad.ego_id}:{bad.t0_step}"
 
     def previous(self, scene):
-        if scene.t0_step == bad.t0_step and scene.ego_track_id == bad.ego_id and scene.scene_id.startswith(bad.stem):
+        if scene.scene_id == bad_id:
             raise DataError(f"{bad.stem}: ego {bad.ego_id} at step {bad.t0_step - 5}: the ego future lies on no lanelet")
         return real(self, scene)
 
@@ -173,7 +174,7 @@ def test_a_sample_whose_previous_window_does_not_build_is_scored_without_it(muc_
     assert rc == 0, err
     rows = {r["sample"]: r for r in _rows(tmp_path / "o" / "per_sample.csv")}
     assert len(rows) == 3
-    hit = rows[f"{bad.stem}:{bad.ego_id}:{bad.t0_step}"]
+    hit = rows[bad_id]
     assert hit["has_previous"] == "False" and "lies on no lanelet" in hit["previous_error"] and not hit["error"]
     assert all(r["previous_error"] == "" for r in rows.values() if r is not hit)
     assert json.loads((tmp_path / "o" / "results.json").read_text())["run"]["previous_unbuildable"] == 1
