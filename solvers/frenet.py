@@ -109,7 +109,7 @@ class BaseFit:
         ``lat @ ref_y``, integrated (`solvers.kernels.base_frame`)."""
         out = kernels.base_frame(*self._maps, self._lon_v0, self._lon_a0, self._t, float(speed_mps), float(accel_mps2),
                                  _contiguous(ref_xy), _contiguous(ref_heading), *self._gradient_band, self._floor)
-        return _frame(*out)
+        return Frame(*out)  # the kernel returns Frame's fields in their order
 
     def frame_along(self, xy: np.ndarray, vel: np.ndarray, acc: np.ndarray, ref_xy: np.ndarray,
                     ref_heading: np.ndarray) -> Frame:
@@ -118,7 +118,7 @@ class BaseFit:
         ``θ = ψ_ref + atan2(n_ref·v, hypot(max(t_ref·v, 0), v_floor))``, rates its gradients
         (`solvers.kernels.frame_along`)."""
         xy, vel, acc = _contiguous(xy), _contiguous(vel), _contiguous(acc)
-        return _frame(xy, vel, acc, *kernels.frame_along(xy, vel, acc, _contiguous(ref_xy), _contiguous(ref_heading),
+        return Frame(xy, vel, acc, *kernels.frame_along(xy, vel, acc, _contiguous(ref_xy), _contiguous(ref_heading),
                                                          *self._gradient_band, self._floor))
 
     def compose(self, frame: Frame, signals: np.ndarray | None) -> Composition:
@@ -136,8 +136,3 @@ class BaseFit:
 
 def _contiguous(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.float64)
-
-
-def _frame(xy, vel, acc, heading, cos, sin, rate, rate2, v_lon, v_lat, acc_frame, ref_dev) -> Frame:
-    return Frame(xy=xy, vel=vel, acc=acc, heading=heading, cos=cos, sin=sin, rate=rate, rate2=rate2, v_lon=v_lon,
-                 v_lat=v_lat, acc_frame=acc_frame, ref_dev=ref_dev)
