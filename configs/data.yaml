@@ -19,4 +19,5 @@ families:                     # family → map-name prefixes (tables per family;
   sumo: [CHN_Sha, DEU_Muc]
   sind: [CHN_SIND]
 min_ego_travel_m: {sind: 1.0} # per family: drop samples whose ego gets < this far in its 5.5 s window (parked)
+entry_match_m: 10.0           # a road user first recorded this close to an entry lane's start entered the map there
 join_windows: true            # join consecutive windows <recording>_<start>_T-<end> into one record

@@ -35,6 +35,9 @@ ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confiden
   crossing:                 # r *= 1 - weight * clip(1 - PET / horizon_s, 0, 1): PET = how soon the ego reaches a
     weight: 0.3             #   crossing agent's forecast path after it (rank scorer, scoring.yaml crossing; 0 = off)
     horizon_s: 2.0          #   (val: docs/RESULTS.md)
+  entering:                 # the same factor for the PET against cars that may enter the map at its entry lanes
+    weight: 0.3             #   (rank scorer, scoring.yaml entering; lanes where road users were seen entering; 0 = off)
+    horizon_s: 2.0          #   (val: docs/RESULTS.md)
 learned:                    # what the model knows, in the ranking (issue #12)
   forecasts: false          #   rank NC/TTC against the model's agent forecasts instead of the rule's (val: docs/RESULTS.md)
   # learned sub-scores: u = rule^(1 - blend) * learned^blend

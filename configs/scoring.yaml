@@ -65,6 +65,11 @@ robust:                             # rank mode only: NC and TTC are the worst o
 crossing:                           # rank mode only: post-encroachment time against crossing agents (where the planner ranks by it)
   min_angle_rad: 0.5                # headings this far apart at the conflict: crossing or merging, not following
   min_agent_speed_mps: 0.5          # slower agents are left to NC
+entering:                           # rank mode only: one hypothetical car entering each live entry lane at t0 (scoring/entering.py)
+  speed_mps: 8.8                    # along its lane: the 85th percentile of cars entering SinD's map (train)
+  length_m: 4.6
+  width_m: 1.9
+  skip_red: true                    # none on an entry lane whose light, or a successor's, is red or yellow at t0
 sim:
   dt_s: 0.1
   tracker: lqr                      # lqr (the spec's) | replay (diagnostic: the plan untracked)

@@ -40,6 +40,7 @@ WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
 METRICS = (*GATES, *WEIGHTED, metrics.EPDMS.upper())
 """The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 PET = "PET"
+PET_ENTERING = "PETe"
 """`PlanResult.sub_scores` key of the rank-mode post-encroachment time (s) where the scorer gives it."""
 IMPLAUSIBLE_RANK = -1.0
 """Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
@@ -144,6 +145,10 @@ class RankingWeights(StrictModel):
     """Where the caller passes the plan from 0.5 s earlier, rank EC against it (temporal consistency)."""
     gates: list[str] = Field(default_factory=lambda: list(GATES))
     crossing: CrossingPenalty = Field(default_factory=CrossingPenalty)
+    entering: CrossingPenalty = Field(default_factory=CrossingPenalty)
+    """The same penalty for the post-encroachment time against the cars that may enter the map at its
+    live entry lanes (the rank scorer's `entering_gap_s`, `hybridplan.scoring.entering`); weight 0 = off.
+    Chosen on val (docs/RESULTS.md)."""
 
     @field_validator("gates")
     @classmethod
@@ -285,6 +290,7 @@ class HybridPlanner:
         robust = None if config.scorer.robust is None else {"robust": {"enabled": config.scorer.robust}}
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
         self._ranks_crossing = config.ranking.crossing.weight > 0
+        self._ranks_entering = config.ranking.entering.weight > 0
         self.robust_scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config),
                                                     {"robust": {"enabled": True}}), mode="rank") \
             if config.scorer.robust_model_candidates else None
@@ -510,12 +516,14 @@ class HybridPlanner:
         if previous is not None:
             try:
                 sub = sub_scores(self.scorer.score(scene, cands, previous=previous, forecast=forecast,
-                                                    crossing=self._ranks_crossing))
+                                                    crossing=self._ranks_crossing,
+                                                    entering=self._ranks_entering))
             except Exception as exc:  # rank without EC's previous plan before giving up the gates
                 fallbacks.append(f"previous_plan_ignored: scoring with it failed ({type(exc).__name__}: {exc})")
         if sub is None:
             try:
-                sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast, crossing=self._ranks_crossing))
+                sub = sub_scores(self.scorer.score(scene, cands, forecast=forecast, crossing=self._ranks_crossing,
+                                                    entering=self._ranks_entering))
             except Exception as exc:
                 fallbacks.append(f"scorer_failed: {type(exc).__name__}: {exc}; model confidence used")
                 return {}, conf.copy()
@@ -548,6 +556,8 @@ class HybridPlanner:
         weighted = sum(weights[m] * sub[m] for m in WEIGHTED) / sum(weights.values())
         if PET in sub:
             weighted = weighted * w.crossing.factor(sub[PET])
+        if PET_ENTERING in sub:
+            weighted = weighted * w.entering.factor(sub[PET_ENTERING])
         return gate * weighted + w.confidence * conf
 
     def least_bad_score(self, sub: Mapping[str, np.ndarray], conf: np.ndarray) -> np.ndarray:
@@ -595,7 +605,8 @@ class HybridPlanner:
         if self.config.smoother.recheck and sub and self.config.scorer.enabled:
             try:
                 check = sub_scores(self.scorer.score(scene, out[None], previous=previous, forecast=forecast,
-                                                      crossing=self._ranks_crossing))
+                                                      crossing=self._ranks_crossing,
+                                                      entering=self._ranks_entering))
             except Exception as exc:
                 fallbacks.append(f"recheck_failed: {type(exc).__name__}: {exc}; raw winner kept")
                 return raw, False
@@ -635,10 +646,13 @@ class _LearnedScorer:
 
 def sub_scores(table) -> dict[str, np.ndarray]:
     """A ScoreTable's metrics keyed by their upper-case names (NC … EC, EPDMS), and in rank mode the
-    post-encroachment time against crossing agents in s (PET, inf without a conflict)."""
+    post-encroachment time against crossing agents in s (PET, inf without a conflict) and against the
+    cars that may enter the map (PETe), where the table has them."""
     out = {m: np.asarray(table.metric(m.lower()), dtype=np.float64) for m in METRICS}
     if table.crossing_gap_s is not None:
         out[PET] = np.asarray(table.crossing_gap_s, dtype=np.float64)
+    if table.entering_gap_s is not None:
+        out[PET_ENTERING] = np.asarray(table.entering_gap_s, dtype=np.float64)
     return out
 
 
@@ -742,7 +756,7 @@ def _finite(x) -> bool:
 def format_score_table(result: PlanResult, top: int = 10) -> str:
     """The candidates' sub-scores as a text table, best-ranked first (implausible ones marked `!`);
     PET in s, `inf` without a crossing conflict."""
-    cols = [c for c in (*METRICS, PET) if c in result.sub_scores]
+    cols = [c for c in (*METRICS, PET, PET_ENTERING) if c in result.sub_scores]
     head = f"{'#':>3} {'source':<8} {'conf':>5} " + " ".join(f"{c:>5}" for c in cols) + f" {'rank':>6}"
     lines = [head, "-" * len(head)]
     order = np.argsort(-result.ranking_scores, kind="stable")[:top]

@@ -309,12 +309,15 @@ class MapData:
 
     The drivable area is the union of the lane polygons (`drivable_polygons_xy_m`).
     `intersection_lane_ids` holds the lanes the loader classified as inside an intersection.
+    `entry_lane_ids` holds the lanes without predecessors where road users were seen entering the
+    map before t0 (the map bounds the sensed area there, so more may enter during the horizon).
     """
 
     lanes: tuple[Lane, ...]
     traffic_lights: tuple[TrafficLight, ...] = ()
     stop_lines_xy_m: tuple[np.ndarray, ...] = ()
     intersection_lane_ids: frozenset[int] = frozenset()
+    entry_lane_ids: frozenset[int] = frozenset()
     _index: dict = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
@@ -326,6 +329,10 @@ class MapData:
         object.__setattr__(self, "stop_lines_xy_m", tuple(
             _array(f"MapData.stop_lines_xy_m[{i}]", s, (2, 2)) for i, s in enumerate(self.stop_lines_xy_m)))
         object.__setattr__(self, "intersection_lane_ids", frozenset(int(i) for i in self.intersection_lane_ids))
+        object.__setattr__(self, "entry_lane_ids", frozenset(int(i) for i in self.entry_lane_ids))
+        unknown = self.entry_lane_ids - set(ids)
+        if unknown:
+            raise SceneValidationError(f"MapData.entry_lane_ids: {sorted(unknown)[:5]} name no lane of the map")
 
     def lane(self, lane_id: int) -> Lane:
         return self._index[lane_id]

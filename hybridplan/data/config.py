@@ -53,6 +53,9 @@ class DataConfig(StrictModel):
     """Family name → map-name prefixes (the part before the first '-'); unlisted prefixes are `other`."""
     min_ego_travel_m: dict[str, float] = Field(default_factory=lambda: {"sind": 1.0})
     """Per family: drop samples whose ego gets less than this far over t0-1.5 s .. t0+4 s (parked)."""
+    entry_match_m: float = Field(10.0, gt=0)
+    """A road user first recorded after the record's start within this distance of the start of a lane
+    without predecessors, heading along it, entered the map there (`MapData.entry_lane_ids`)."""
     join_windows: bool = True
     """Join consecutive windows `<recording>_<start>_T-<end>` of one recording into one record."""
 

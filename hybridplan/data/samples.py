@@ -17,9 +17,9 @@ import shapely
 from hybridplan.data.config import DataConfig
 from hybridplan.data.record import DataError, LoadReport, SampleSpec, ScenarioRecord, Track
 from hybridplan.lanegraph import build_route, command_from_route, through_intersections, trace_lanes
-from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, AgentFutures, Agents, EgoState, Frame,
-                              GroundTruth, Lane, LightState, MapData, Route, Scene, SceneValidationError,
-                              TrafficLight)
+from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, AgentFutures, Agents, AgentType, EgoState,
+                              Frame, GroundTruth, Lane, LightState, MapData, Route, Scene, SceneValidationError,
+                              TrafficLight, wrap_angle)
 
 HISTORY_STEPS = 15
 """t0 - 1.5 s."""
@@ -29,6 +29,8 @@ PREVIOUS_STEPS = 5
 """The sample 0.5 s earlier (for EC)."""
 _HISTORY_OFFSETS = np.round(HISTORY_TIMES_S / DT_S).astype(np.int64)
 _STOP_STATES = (int(LightState.RED), int(LightState.YELLOW))
+_ENTRY_HEADING_RAD = 0.8
+"""A road user entering on a lane heads along its first segment within this."""
 
 
 def sample_grid(record: ScenarioRecord, config: DataConfig) -> tuple[list[SampleSpec], Counter]:
@@ -106,7 +108,9 @@ def _build_scene(record: ScenarioRecord, ego_id: int, t0_step: int, config: Data
     stop_lines = tuple(frame.to_ego(line) for line in record.stop_lines_xy_m
                        if np.hypot(*(line.mean(axis=0) - frame.origin_xy_m)) <= config.map_radius_m)
     map_data = MapData(lanes, traffic_lights=lights, stop_lines_xy_m=stop_lines,
-                       intersection_lane_ids=record.intersection_lane_ids & kept)
+                       intersection_lane_ids=record.intersection_lane_ids & kept,
+                       entry_lane_ids=frozenset(i for i, step in _entries(record, config).items()
+                                                if step <= t0_step and i in kept))
     route = Route(route_src.lane_ids, frame.to_ego(route_src.centerline_xy_m))
     truth = GroundTruth(ego_future_xyh=ego_future, agent_futures=futures, route=route, other_agents=others,
                         other_futures=other_futures, light_states=light_states)
@@ -171,6 +175,33 @@ def _lanes_near(record: ScenarioRecord, frame: Frame, radius_m: float) -> tuple[
         out.append(Lane(lane.id, left, right, center, lane.successors, lane.predecessors, lane.left_id,
                         lane.left_same_direction, lane.right_id, lane.right_same_direction, lane.speed_limit_mps))
     return tuple(out)
+
+
+def _entries(record: ScenarioRecord, config: DataConfig) -> dict[int, int]:
+    """Lane id → the first step at which a road user entered the map on that lane: a track that starts
+    after the record's first step, within `entry_match_m` of the start of a lane without predecessors
+    and heading along it (within `_ENTRY_HEADING_RAD`). Pedestrians are left out (they walk beside
+    lanes). Derived once per record."""
+    found = record.derived.get("entries")
+    if found is not None:
+        return found
+    entry = [lane for lane in record.lanes if not lane.predecessors]
+    found = {}
+    if entry:
+        start = np.array([lane.center_xy_m[0] for lane in entry])
+        step = np.array([lane.center_xy_m[1] - lane.center_xy_m[0] for lane in entry])
+        direction = np.arctan2(step[:, 1], step[:, 0])
+        for track in record.tracks.values():
+            if track.first_step <= 0 or track.type == AgentType.PEDESTRIAN:
+                continue
+            x, y, h = track.states[0, :3]
+            near = np.hypot(start[:, 0] - x, start[:, 1] - y) <= config.entry_match_m
+            along = np.abs(wrap_angle(h - direction)) <= _ENTRY_HEADING_RAD
+            for k in np.flatnonzero(near & along):
+                lane_id = entry[k].id
+                found[lane_id] = min(found.get(lane_id, track.first_step), track.first_step)
+    record.derived["entries"] = found
+    return found
 
 
 def _speed_limit(record: ScenarioRecord, route_ids, config: DataConfig) -> float:

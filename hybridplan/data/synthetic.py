@@ -113,7 +113,7 @@ def make_scene(name: str, lanes: list[Lane], route_ids: tuple[int, ...], ego_pat
                speed_mps: float = 10.0, accel_mps2: float = 0.0, agents: list[AgentSpec] | None = None,
                command: Command = Command.STRAIGHT, lights: tuple[TrafficLight, ...] = (),
                intersection_ids: frozenset[int] = frozenset(), speed_limit_mps: float = 15.0,
-               light_states: np.ndarray | None = None) -> Scene:
+               light_states: np.ndarray | None = None, entry_ids: frozenset[int] = frozenset()) -> Scene:
     """Assemble a synthetic scene; the ego follows `ego_path_xy` through the origin. `light_states`
     (len(lights), 41) are the truth states over the horizon (default: the t0 states held)."""
     hist, fut = _ego_on_path(np.asarray(ego_path_xy, dtype=np.float64), speed_mps, accel_mps2)
@@ -125,7 +125,8 @@ def make_scene(name: str, lanes: list[Lane], route_ids: tuple[int, ...], ego_pat
     keep = np.concatenate([[True], np.linalg.norm(np.diff(route_xy, axis=0), axis=1) > 1e-6])
     truth = GroundTruth(fut[:, :3], futures, Route(route_ids, route_xy[keep]), light_states=light_states)
     return Scene(scene_id=f"synthetic:{name}", frame=Frame(np.zeros(2), 0.0), ego=ego, agents=ag,
-                 map=MapData(tuple(lanes), traffic_lights=lights, intersection_lane_ids=intersection_ids),
+                 map=MapData(tuple(lanes), traffic_lights=lights, intersection_lane_ids=intersection_ids,
+                             entry_lane_ids=entry_ids),
                  command=command, speed_limit_mps=speed_limit_mps, truth=truth, source=f"synthetic:{name}")
 
 
@@ -175,6 +176,17 @@ def junction_crossing(speed_mps: float = 8.0) -> Scene:
     car = AgentSpec((40.0, -30.0), heading_rad=np.pi / 2, speed_mps=8.0)
     return make_scene("junction_crossing", [approach, inside, exit_, cross], (1, 2, 3), straight(-50.0, 150.0, 0.0),
                       speed_mps, agents=[car], intersection_ids=frozenset({2, 4}))
+
+
+def entry_crossing(speed_mps: float = 10.0, entry_ids: frozenset[int] = frozenset({2}),
+                   lights: tuple[TrafficLight, ...] = ()) -> Scene:
+    """Ego road along x (lane 1); lane 2 along +y at x = 20 m starts at y = -25 m, where road users were
+    seen entering the map (`entry_ids`): a car entering there at 8.8 m/s reaches y = 0 after 2.84 s."""
+    ego_lane = lane_from_center(1, straight(-50.0, 150.0, 0.0))
+    ys = np.linspace(-25.0, 60.0, 35)
+    entry = lane_from_center(2, np.column_stack([np.full_like(ys, 20.0), ys]))
+    return make_scene("entry_crossing", [ego_lane, entry], (1,), straight(-50.0, 150.0, 0.0), speed_mps,
+                      lights=lights, entry_ids=frozenset(entry_ids))
 
 
 def oncoming_lane(speed_mps: float = 10.0) -> Scene:

@@ -225,6 +225,18 @@ class CrossingConfig(StrictModel):
     """Agents at most this fast at t0 are left to NC."""
 
 
+class EnteringConfig(StrictModel):
+    """Rank mode only: the hypothetical cars entering the map's entry lanes (`scoring/entering.py`),
+    built where a caller asks for their post-encroachment time (`EPDMScorer.score(..., entering=True)`)."""
+
+    speed_mps: float = Field(8.8, gt=0)
+    """Their speed along the lane: the 85th percentile of cars entering SinD's map (train, 0.5 s in)."""
+    length_m: float = Field(4.6, gt=0)
+    width_m: float = Field(1.9, gt=0)
+    skip_red: bool = True
+    """No car on an entry lane whose light, or a successor's, is red or yellow at t0."""
+
+
 class ScoringConfig(StrictModel):
     weights: Weights = Field(default_factory=Weights)
     area: AreaConfig = Field(default_factory=AreaConfig)
@@ -241,6 +253,7 @@ class ScoringConfig(StrictModel):
     forecast: ForecastConfig = Field(default_factory=ForecastConfig)
     robust: RobustConfig = Field(default_factory=RobustConfig)
     crossing: CrossingConfig = Field(default_factory=CrossingConfig)
+    entering: EnteringConfig = Field(default_factory=EnteringConfig)
     sim: SimConfig = Field(default_factory=SimConfig)
 
 

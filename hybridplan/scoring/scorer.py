@@ -28,6 +28,7 @@ from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCo
 from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
 from hybridplan.scoring.encroachment import crossing_gaps_s
+from hybridplan.scoring.entering import entering_agents
 from hybridplan.scoring.forecast import Forecaster, make_forecaster, merge_forecast
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
@@ -74,6 +75,9 @@ class ScoreTable:
     crossing_gap_s: np.ndarray | None = None
     """Rank mode: (K,) post-encroachment time against crossing agents in s, inf without a conflict
     (`scoring/encroachment.py`); None unless `score(..., crossing=True)` asked for it."""
+    entering_gap_s: np.ndarray | None = None
+    """Rank mode: (K,) post-encroachment time against the cars that may enter the map at its entry
+    lanes (`scoring/entering.py`), inf without a conflict; None unless `score(..., entering=True)`."""
 
     def __len__(self) -> int:
         return len(self.epdms)
@@ -142,6 +146,8 @@ class SceneContext:
     """Largest progress × NC·DAC·DDC·TLC over the reference proposals, once scored."""
     previous_plan: tuple[np.ndarray, SimulatedStates] | None = None
     """EC's last previous plan (8, 3) and its simulation (the planner's ranking and its re-check pass the same)."""
+    entering_tracks: AgentTracks | None = None
+    """Rank mode: the forecasts of the cars that may enter at the entry lanes, built on first use."""
 
 
 @dataclass
@@ -261,16 +267,17 @@ class EPDMScorer:
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,
-              forecast: AgentTracks | None = None, crossing: bool = False) -> ScoreTable:
+              forecast: AgentTracks | None = None, crossing: bool = False, entering: bool = False) -> ScoreTable:
         """Score K plans (K, 8, 3) of box-centre poses in the ego frame at t0.
 
         `previous` is the plan made 0.5 s earlier, (8, 3) in this scene's ego frame, for EC;
         without it EC reads 1 and EPDMS leaves EC's weight out (`ScoreTable.ec_available`).
         `forecast` (rank mode): per-scene agent futures over the configured forecaster's (`context`).
         `crossing` (rank mode): also give each plan's post-encroachment time against crossing agents
-        (`ScoreTable.crossing_gap_s`), for a caller that ranks by it.
+        (`ScoreTable.crossing_gap_s`), for a caller that ranks by it; `entering` the same against the
+        cars that may enter the map (`ScoreTable.entering_gap_s`).
         """
-        if crossing and self.mode != "rank":
+        if (crossing or entering) and self.mode != "rank":
             raise ValueError("crossing gaps are a rank-mode input (mode='rank'), not an evaluation metric")
         plans = np.asarray(trajectories, dtype=np.float64)
         if plans.ndim == 2:
@@ -300,10 +307,26 @@ class EPDMScorer:
         if crossing:
             gaps = crossing_gaps_s(cand.states.xy_m, cand.states.heading_rad, ctx.ego_length_m, ctx.ego_width_m,
                                    ctx.tracks, self.config.crossing, cand.states.dt_s, cand.collisions.ignored_agents)
+        entering_gaps = None
+        if entering:
+            entering_gaps = crossing_gaps_s(cand.states.xy_m, cand.states.heading_rad, ctx.ego_length_m,
+                                            ctx.ego_width_m, self._entering_tracks(scene, ctx), self.config.crossing,
+                                            cand.states.dt_s)
         return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),
                           ep_normaliser_m=normaliser, non_drivable=f.non_drivable, multiple_lanes=f.multiple_lanes,
                           oncoming=f.oncoming, in_intersection=f.in_intersection, states=cand.states,
-                          collisions=cand.collisions, mode=self.mode, ec_available=with_ec, crossing_gap_s=gaps)
+                          collisions=cand.collisions, mode=self.mode, ec_available=with_ec, crossing_gap_s=gaps,
+                          entering_gap_s=entering_gaps)
+
+    def _entering_tracks(self, scene: Scene, ctx: SceneContext) -> AgentTracks:
+        """The entry lanes' hypothetical cars (`scoring/entering.py`) forecast by this scorer's forecaster."""
+        if ctx.entering_tracks is None:
+            agents = entering_agents(scene.map, self.config.entering)
+            n_steps, dt = N_STATES, self.config.sim.dt_s
+            tracks = (self.forecaster.forecast(agents, n_steps, dt, map_data=scene.map, lane_index=ctx.geom.lane_index)
+                      if ctx.geom.lanes else self.forecaster.forecast(agents, n_steps, dt))
+            ctx.entering_tracks = tracks.most_likely()
+        return ctx.entering_tracks
 
     def score_human(self, scene: Scene) -> ScoreTable:
         """The recorded human future scored by the same pipeline (eval mode only)."""

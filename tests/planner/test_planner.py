@@ -8,7 +8,7 @@ import pytest
 from hybridplan import HybridPlanner
 from hybridplan.config import ConfigError
 from hybridplan.data import synthetic
-from hybridplan.planner import PlanResult
+from hybridplan.planner import CrossingPenalty, PlanResult
 
 
 ALWAYS_SMOOTH = "smoother.skip_comfortable=false"
@@ -265,3 +265,15 @@ def test_plans_through_a_crossing_agents_path_rank_lower_by_the_factor():
     assert "PET" not in without.sub_scores                  # weight 0: the scorer is not asked for the gaps
     assert np.isfinite(pet).any() and (pet < planner.config.ranking.crossing.horizon_s).any()
     assert with_pet.ranking_scores == pytest.approx(without.ranking_scores * planner.config.ranking.crossing.factor(pet))
+
+
+def test_plans_crossing_an_entry_lane_after_its_earliest_entering_car_rank_lower_by_the_factor():
+    scene = synthetic.entry_crossing(speed_mps=5.0)
+    rule_half = ["model.enabled=false", "ranking.crossing.weight=0"]
+    with_entry = HybridPlanner.from_config(overrides=[*rule_half, "ranking.entering.weight=0.3"]).plan(scene)
+    without = HybridPlanner.from_config(overrides=[*rule_half, "ranking.entering.weight=0"]).plan(scene)
+    gap = with_entry.sub_scores["PETe"]
+    assert "PETe" not in without.sub_scores                 # weight 0: the scorer is not asked for the gaps
+    assert np.isfinite(gap).any() and not np.isfinite(gap).all()
+    factor = CrossingPenalty(weight=0.3).factor(gap)
+    assert with_entry.ranking_scores == pytest.approx(without.ranking_scores * factor)

@@ -1,0 +1,58 @@
+"""Road users that may enter the map during the horizon: one hypothetical car on each entry lane.
+
+Rank mode only (a project rule, not an EPDMS metric). Where the map is the sensed area (SinD's
+recordings: a drone's view of one intersection, 84 m × 54 m), road users appear at the map's entry
+lanes at any time (train: median 3.5 m from the start of a lane without predecessors), and a plan
+fixed at t0 meets the ones that enter after it: 46 of the 196 colliding SinD train samples hit a
+road user first seen 0.6–2.1 s after t0, mostly oncoming or crossing (docs/RESULTS.md). The loader
+marks the entry lanes where road users were seen entering before t0 (`MapData.entry_lane_ids`: on
+SinD nearly every one, on the CommonRoad files none, whose road users are all present from the
+first step). Nothing at t0 says when the next one enters, so each such lane holds one car that
+enters at t0 (the earliest any can arrive) and follows the lane at `speed_mps`. A plan that reaches
+its path after it (the post-encroachment pairs of `scoring/encroachment.py`: the ego at step i where
+the car was at step j ≤ i) crosses where a car entering later would be; the planner ranks such
+plans lower (`ranking.entering`, `docs/planner.md`). Entry lanes whose own light or a successor's
+is red or yellow at t0 hold no car (it would stop at the stop line).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hybridplan.scene import Agents, AgentType, LightState, MapData
+from hybridplan.scoring.config import EnteringConfig
+
+ENTERING_ID_BASE = -1_000_000
+"""Ids of the hypothetical cars: `ENTERING_ID_BASE - k` for the k-th entry lane (never a track id)."""
+
+
+def entry_lanes(map_data: MapData, skip_red: bool = True) -> list[int]:
+    """Indices in `map_data.lanes` of the lanes where road users were seen entering the map before t0
+    (`MapData.entry_lane_ids`), less those whose own light or a successor's is red or yellow at t0
+    when `skip_red`."""
+    stopped = {tl.lane_id for tl in map_data.traffic_lights if tl.state in (LightState.RED, LightState.YELLOW)}
+    out = []
+    for k, lane in enumerate(map_data.lanes):
+        if lane.id not in map_data.entry_lane_ids:
+            continue
+        if skip_red and ({lane.id, *lane.successors} & stopped):
+            continue
+        out.append(k)
+    return out
+
+
+def entering_agents(map_data: MapData, cfg: EnteringConfig) -> Agents:
+    """One car per entry lane at the start of its centerline, heading along its first segment at
+    `cfg.speed_mps`, in the map's (ego) frame; no history (valid at t0 alone)."""
+    rows = entry_lanes(map_data, cfg.skip_red)
+    if not rows:
+        return Agents.empty()
+    centers = [map_data.lanes[k].center_xy_m for k in rows]
+    start = np.array([c[0] for c in centers])
+    step = np.array([c[1] - c[0] for c in centers])
+    heading = np.arctan2(step[:, 1], step[:, 0])
+    n = len(rows)
+    return Agents(id=ENTERING_ID_BASE - np.arange(n), type=np.full(n, int(AgentType.CAR)), xy_m=start,
+                  heading_rad=heading, length_m=np.full(n, cfg.length_m), width_m=np.full(n, cfg.width_m),
+                  velocity_mps=cfg.speed_mps * np.column_stack([np.cos(heading), np.sin(heading)]))
+
