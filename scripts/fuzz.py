@@ -4,12 +4,12 @@
 
 Each scene is a real (CommonRoad) or synthetic scene with one to three perturbations: maps shifted
 sideways or rotated, lanes reversed, empty or degenerate maps, huge or zero speeds, odd boxes,
-crowds, noisy headings, NaN/inf fields, previous plans of every kind. A scene the `Scene` types
-reject (`SceneValidationError`) counts as rejected, not planned. Counted: crashes (any other
-exception), plans of a wrong shape or with NaN, and implausible plans without a flag: the output
-ends more than 1 m behind the start along the t0 heading, turns more than 90 deg between poses
-0.5 s apart, or moves backwards against its own heading, with neither `unsafe` set nor an
-`implausible…` fallback saying so. The check is written apart from the planner's own plausibility
+crowds, entry lanes (cars that may enter), noisy headings, NaN/inf fields, previous plans of every
+kind. A scene the `Scene` types reject (`SceneValidationError`) counts as rejected, not planned.
+Counted: crashes (any other exception), plans of a wrong shape or with NaN, and implausible plans
+without a flag: the output ends more than 1 m behind the start along the t0 heading, turns more
+than 90 deg between poses 0.5 s apart, or moves backwards against its own heading, with neither
+`unsafe` set nor an `implausible…` fallback saying so. The check is written apart from the planner's own plausibility
 gate on purpose. Prints a summary and, as its last line, one JSON object. Stops at `--scenes` or
 `--seconds`.
 """
@@ -37,7 +37,8 @@ SEED = 20261216
 
 
 def _lanes(scene: Scene, lanes) -> Scene:
-    return replace(scene, map=replace(scene.map, lanes=tuple(lanes)))
+    ids = {lane.id for lane in lanes}
+    return replace(scene, map=replace(scene.map, lanes=tuple(lanes), entry_lane_ids=scene.map.entry_lane_ids & ids))
 
 
 def _move(lane: Lane, fn) -> Lane:
@@ -106,6 +107,12 @@ def crowd(scene, rng):
     return replace(scene, agents=scene.agents.concat(extra))
 
 
+def entry_lanes(scene, rng):
+    """Random lanes marked as entries where road users were seen entering (the rank scorer puts cars there)."""
+    ids = [lane.id for lane in scene.map.lanes if rng.random() < 0.5]
+    return replace(scene, map=replace(scene.map, entry_lane_ids=frozenset(ids)))
+
+
 def noisy_heading(scene, rng):
     h = scene.ego.history_heading_rad + rng.normal(0.0, rng.choice([0.1, 1.0, 3.0]), 4)
     return replace(scene, ego=replace(scene.ego, history_heading_rad=h), command=Command(int(rng.integers(0, 4))))
@@ -132,7 +139,7 @@ def non_finite(scene, rng):
 
 
 PERTURBATIONS = {f.__name__: f for f in (shift_map, rotate_map, reverse_lanes, empty_map, degenerate_lanes, huge_speed,
-                                         odd_boxes, crowd, noisy_heading, non_finite)}
+                                         odd_boxes, crowd, entry_lanes, noisy_heading, non_finite)}
 
 
 def previous_plan(rng, plan: np.ndarray | None):
