@@ -9,9 +9,9 @@ kind. A scene the `Scene` types reject (`SceneValidationError`) counts as reject
 Counted: crashes (any other exception), plans of a wrong shape or with NaN, and implausible plans
 without a flag: the output ends more than 1 m behind the start along the t0 heading, turns more
 than 90 deg between poses 0.5 s apart, or moves backwards against its own heading, with neither
-`unsafe` set nor an `implausible…` fallback saying so. The check is written apart from the planner's own plausibility
-gate on purpose. Prints a summary and, as its last line, one JSON object. Stops at `--scenes` or
-`--seconds`.
+`unsafe` set nor an `implausible…` fallback saying so. The check is written apart from the
+planner's own plausibility gate on purpose. Prints a summary and, as its last line, one JSON
+object. Stops at `--scenes` or `--seconds`.
 """
 
 from __future__ import annotations
