@@ -19,7 +19,7 @@ smoother:                     # solvers.KinematicSmoother
   max_passes: 15              # later passes (relinearised, rows tightened) only if the exact comfort check fails
   tighten: 0.9                # a failing row's bound is scaled by tighten x bound / value
   closed_form: true           # a pass whose unconstrained optimum meets every row takes it (exact) without a solver
-  backend: osqp               # osqp | daqp (direct, persistent, warm) | clarabel | proxqp | piqp | qpsolvers:osqp | qpsolvers:daqp
+  backend: osqp               # osqp | daqp (direct, persistent, warm) | clarabel | proxqp | piqp | qpsolvers:NAME (osqp, clarabel, proxqp, piqp, daqp)
   backend_eps: 1.0e-7         # absolute tolerance given to the qpsolvers back ends
   osqp:
     eps_abs: 1.0e-2            # rows are fractions of their bound; the margin is 20 %

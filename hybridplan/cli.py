@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=_cmd_plan)
 
     de = sub.add_parser("demo", help="plan a scene with the shipped model and write the figure")
-    de.add_argument("--data", default=None, help="CommonRoad folder (default $HYBRIDPLAN_DATA or ../shared/data)")
+    de.add_argument("--data", default=None, help="CommonRoad folder (default $HYBRIDPLAN_DATA or ../shared/data/commonroad)")
     de.add_argument("--scenario", default="USA_US101-22_1_T-1.xml")
     de.add_argument("--index", type=count(0), default=10)
     de.add_argument("--config", default=None)

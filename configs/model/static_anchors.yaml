@@ -1,4 +1,5 @@
-# DiffusionDrive-like baseline: static residual anchors only (no dynamic heads), otherwise as anchdrive.yaml.
+# DiffusionDrive-like baseline: static residual anchors only (no dynamic heads); unlike anchdrive.yaml its
+# forecast head works about constant velocity (no forecast stage) and it has 2 own-mode epochs (docs/model.md).
 name: static_anchors
 features:
   raster: {size_px: 128, extent_m: 64.0, forward_shift_m: 16.0}

@@ -35,7 +35,7 @@ class TokenConfig(StrictModel):
     max_polylines: int = Field(64, ge=1, le=512)
     points_per_polyline: int = Field(10, ge=2, le=100)
     polyline_max_length_m: float = Field(30.0, gt=0)
-    """Polylines longer than this are cut into pieces before resampling, so 20 points stay dense."""
+    """Polylines longer than this are cut into pieces before resampling, so their points stay dense."""
     max_collision_agents: int = Field(64, ge=1, le=512)
     """Agents kept per sample for the validation collision check (not a model input)."""
 
@@ -93,7 +93,8 @@ class DiffusionConfig(StrictModel):
     train_max_t: int = Field(50, ge=1)
     """Training noises the anchors at t uniform in [0, train_max_t)."""
     inference_t: int = Field(8, ge=0)
-    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to the clean end."""
+    """Inference noises the anchors at this t, then runs `denoising_steps` DDIM steps to the clean end
+    (at most t steps). The schema's 8 admits every step count; the shipped configs choose 2 on val."""
     denoising_steps: int = Field(2, ge=1, le=5)
 
     @model_validator(mode="after")
