@@ -32,6 +32,12 @@ def heading_at(xy: np.ndarray, s: float) -> float:
     return float(np.arctan2(d[1], d[0]))
 
 
+def lane_start_heading(center_xy_m: np.ndarray, along_m: float = 1.0) -> float:
+    """A lane's direction where it starts: the heading `along_m` in (at most half its length), so a
+    sliver of a first segment does not decide it."""
+    return heading_at(center_xy_m, min(along_m, float(polyline_length(center_xy_m)[-1]) / 2))
+
+
 def point_at(xy: np.ndarray, s: float) -> np.ndarray:
     cum = polyline_length(xy)
     s = float(np.clip(s, 0.0, cum[-1]))

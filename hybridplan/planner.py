@@ -40,8 +40,9 @@ WEIGHTED = tuple(m.name for m in metrics.WEIGHTED)
 METRICS = (*GATES, *WEIGHTED, metrics.EPDMS.upper())
 """The upper-case labels of `hybridplan.metrics` that the ranking config, the evaluation and the tables read."""
 PET = "PET"
-PET_ENTERING = "PETe"
 """`PlanResult.sub_scores` key of the rank-mode post-encroachment time (s) where the scorer gives it."""
+PET_ENTERING = "PETe"
+"""`PlanResult.sub_scores` key of the post-encroachment time (s) against the cars that may enter the map."""
 IMPLAUSIBLE_RANK = -1.0
 """Ranking score of an implausible candidate: below any plausible one in every ranking mode."""
 MAX_ABS_PREVIOUS_M = 1e4

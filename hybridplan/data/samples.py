@@ -16,7 +16,8 @@ import shapely
 
 from hybridplan.data.config import DataConfig
 from hybridplan.data.record import DataError, LoadReport, SampleSpec, ScenarioRecord, Track
-from hybridplan.lanegraph import build_route, command_from_route, through_intersections, trace_lanes
+from hybridplan.lanegraph import (build_route, command_from_route, lane_start_heading, through_intersections,
+                                  trace_lanes)
 from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, AgentFutures, Agents, AgentType, EgoState,
                               Frame, GroundTruth, Lane, LightState, MapData, Route, Scene, SceneValidationError,
                               TrafficLight, wrap_angle)
@@ -180,17 +181,17 @@ def _lanes_near(record: ScenarioRecord, frame: Frame, radius_m: float) -> tuple[
 def _entries(record: ScenarioRecord, config: DataConfig) -> dict[int, int]:
     """Lane id → the first step at which a road user entered the map on that lane: a track that starts
     after the record's first step, within `entry_match_m` of the start of a lane without predecessors
-    and heading along it (within `_ENTRY_HEADING_RAD`). Pedestrians are left out (they walk beside
-    lanes). Derived once per record."""
-    found = record.derived.get("entries")
+    and heading along it (within `_ENTRY_HEADING_RAD` of `lane_start_heading`). Pedestrians are left
+    out (they walk beside lanes). Derived once per record and match distance."""
+    key = ("entries", config.entry_match_m)
+    found = record.derived.get(key)
     if found is not None:
         return found
     entry = [lane for lane in record.lanes if not lane.predecessors]
     found = {}
     if entry:
         start = np.array([lane.center_xy_m[0] for lane in entry])
-        step = np.array([lane.center_xy_m[1] - lane.center_xy_m[0] for lane in entry])
-        direction = np.arctan2(step[:, 1], step[:, 0])
+        direction = np.array([lane_start_heading(lane.center_xy_m) for lane in entry])
         for track in record.tracks.values():
             if track.first_step <= 0 or track.type == AgentType.PEDESTRIAN:
                 continue
@@ -200,7 +201,7 @@ def _entries(record: ScenarioRecord, config: DataConfig) -> dict[int, int]:
             for k in np.flatnonzero(near & along):
                 lane_id = entry[k].id
                 found[lane_id] = min(found.get(lane_id, track.first_step), track.first_step)
-    record.derived["entries"] = found
+    record.derived[key] = found
     return found
 
 

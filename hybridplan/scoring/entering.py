@@ -12,14 +12,20 @@ enters at t0 (the earliest any can arrive) and follows the lane at `speed_mps`. 
 its path after it (the post-encroachment pairs of `scoring/encroachment.py`: the ego at step i where
 the car was at step j ≤ i) crosses where a car entering later would be; the planner ranks such
 plans lower (`ranking.entering`, `docs/planner.md`). Entry lanes whose own light or a successor's
-is red or yellow at t0 hold no car (it would stop at the stop line).
+is red or yellow at t0 hold no car (it would stop at the stop line). A car whose path reaches the
+ego's box at t0 (it entered behind the ego on the ego's own lane) is left out from there on: it cannot
+drive through the ego, and the lane-following forecast does not know the ego is there.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from hybridplan.lanegraph import lane_start_heading
 from hybridplan.scene import Agents, AgentType, LightState, MapData
+from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import EnteringConfig
 
 ENTERING_ID_BASE = -1_000_000
@@ -49,10 +55,19 @@ def entering_agents(map_data: MapData, cfg: EnteringConfig) -> Agents:
         return Agents.empty()
     centers = [map_data.lanes[k].center_xy_m for k in rows]
     start = np.array([c[0] for c in centers])
-    step = np.array([c[1] - c[0] for c in centers])
-    heading = np.arctan2(step[:, 1], step[:, 0])
+    heading = np.array([lane_start_heading(c) for c in centers])
     n = len(rows)
     return Agents(id=ENTERING_ID_BASE - np.arange(n), type=np.full(n, int(AgentType.CAR)), xy_m=start,
                   heading_rad=heading, length_m=np.full(n, cfg.length_m), width_m=np.full(n, cfg.width_m),
                   velocity_mps=cfg.speed_mps * np.column_stack([np.cos(heading), np.sin(heading)]))
 
+
+
+def stopped_at_ego(tracks: AgentTracks, ego_length_m: float, ego_width_m: float) -> AgentTracks:
+    """Each entering car's track left invalid from the first step its centre comes within the ego's box at
+    t0 (ego frame: centred at the origin, heading along x) grown by the car's half size."""
+    half_x = (ego_length_m + tracks.length_m[:, None]) / 2
+    half_y = (ego_width_m + tracks.width_m[:, None]) / 2
+    inside = (np.abs(tracks.xy_m[..., 0]) <= half_x) & (np.abs(tracks.xy_m[..., 1]) <= half_y) & tracks.valid
+    reached = np.cumsum(inside, axis=1) > 0
+    return replace(tracks, valid=tracks.valid & ~reached)

@@ -28,7 +28,7 @@ from hybridplan.scoring.collision import CollisionInputs, CollisionResult, FclCo
 from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_frame_comfort
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
 from hybridplan.scoring.encroachment import crossing_gaps_s
-from hybridplan.scoring.entering import entering_agents
+from hybridplan.scoring.entering import entering_agents, stopped_at_ego
 from hybridplan.scoring.forecast import Forecaster, make_forecaster, merge_forecast
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
@@ -325,7 +325,7 @@ class EPDMScorer:
             n_steps, dt = N_STATES, self.config.sim.dt_s
             tracks = (self.forecaster.forecast(agents, n_steps, dt, map_data=scene.map, lane_index=ctx.geom.lane_index)
                       if ctx.geom.lanes else self.forecaster.forecast(agents, n_steps, dt))
-            ctx.entering_tracks = tracks.most_likely()
+            ctx.entering_tracks = stopped_at_ego(tracks.most_likely(), ctx.ego_length_m, ctx.ego_width_m)
         return ctx.entering_tracks
 
     def score_human(self, scene: Scene) -> ScoreTable:
