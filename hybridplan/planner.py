@@ -756,7 +756,7 @@ def _finite(x) -> bool:
 
 def format_score_table(result: PlanResult, top: int = 10) -> str:
     """The candidates' sub-scores as a text table, best-ranked first (implausible ones marked `!`);
-    PET in s, `inf` without a crossing conflict."""
+    PET and PETe in s, `inf` without a conflict."""
     cols = [c for c in (*METRICS, PET, PET_ENTERING) if c in result.sub_scores]
     head = f"{'#':>3} {'source':<8} {'conf':>5} " + " ".join(f"{c:>5}" for c in cols) + f" {'rank':>6}"
     lines = [head, "-" * len(head)]

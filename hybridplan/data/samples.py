@@ -31,7 +31,7 @@ PREVIOUS_STEPS = 5
 _HISTORY_OFFSETS = np.round(HISTORY_TIMES_S / DT_S).astype(np.int64)
 _STOP_STATES = (int(LightState.RED), int(LightState.YELLOW))
 _ENTRY_HEADING_RAD = 0.8
-"""A road user entering on a lane heads along its first segment within this."""
+"""A road user entering on a lane heads along it (`lanegraph.lane_start_heading`) within this."""
 
 
 def sample_grid(record: ScenarioRecord, config: DataConfig) -> tuple[list[SampleSpec], Counter]:

@@ -48,8 +48,8 @@ def entry_lanes(map_data: MapData, skip_red: bool = True) -> list[int]:
 
 
 def entering_agents(map_data: MapData, cfg: EnteringConfig) -> Agents:
-    """One car per entry lane at the start of its centerline, heading along its first segment at
-    `cfg.speed_mps`, in the map's (ego) frame; no history (valid at t0 alone)."""
+    """One car per entry lane at the start of its centerline, heading along the lane
+    (`lanegraph.lane_start_heading`) at `cfg.speed_mps`, in the map's (ego) frame; no history."""
     rows = entry_lanes(map_data, cfg.skip_red)
     if not rows:
         return Agents.empty()
