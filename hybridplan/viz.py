@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as MplPolygon
 
 from hybridplan.geometry import box_corners
+from hybridplan.lanegraph import lane_start_heading
 from hybridplan.scene import AgentType, LightState, Scene
 
 HEAD_COLORS = {"bev": "tab:blue", "objects": "tab:orange", "map": "tab:green", "command": "tab:purple"}
@@ -27,8 +28,9 @@ _LIGHT_COLORS = {LightState.RED: "red", LightState.YELLOW: "gold", LightState.GR
 
 
 def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float, float, float, float] | None = None):
-    """Map with stop lines coloured by their light's state at t0, agents at t0 by class, the ego box and
-    history, and (if present) the recorded futures and the objects the planner does not see at t0."""
+    """Map with stop lines coloured by their light's state at t0, the entry lanes where road users were
+    seen entering (a triangle at the lane's start), agents at t0 by class, the ego box and history, and
+    (if present) the recorded futures and the objects the planner does not see at t0."""
     for lane in scene.map.lanes:
         inter = lane.id in scene.map.intersection_lane_ids
         ax.add_patch(MplPolygon(lane.polygon_xy_m, closed=True, facecolor="#f2e6d9" if inter else "#e9e9e9",
@@ -43,6 +45,11 @@ def draw_scene(ax, scene: Scene, *, show_truth: bool = True, view_m: tuple[float
         ax.plot(*light.stop_line_xy_m.T, color=_LIGHT_COLORS[light.state], lw=3, zorder=2, label=label)
     for k, stop in enumerate(scene.map.stop_lines_xy_m):
         ax.plot(*stop.T, color="black", lw=2, zorder=2, label=None if k else "stop line")
+    entries = [lane for lane in scene.map.lanes if lane.id in scene.map.entry_lane_ids]
+    for k, lane in enumerate(entries):
+        heading = np.degrees(lane_start_heading(lane.center_xy_m))
+        ax.plot(*lane.center_xy_m[0], marker=(3, 0, heading - 90.0), ms=8, color="tab:cyan", ls="none", zorder=2,
+                label=None if k else "entry lane (road users enter)")
     agents = scene.agents
     if len(agents):
         corners = box_corners(agents.xy_m, agents.heading_rad, agents.length_m, agents.width_m)

@@ -36,3 +36,16 @@ def test_plotting_keeps_the_chosen_backend_and_saves_headless(tmp_path):
     png = (tmp_path / "scene.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 10_000
     assert (tmp_path / "sub" / "future.pdf").read_bytes().startswith(b"%PDF")
+
+
+def test_the_scene_view_marks_the_entry_lanes_at_their_start():
+    import numpy as np
+
+    from hybridplan.data.synthetic import entry_crossing
+    from hybridplan.viz import draw_scene, new_figure
+
+    for entry_ids, marked in ((frozenset({2}), [(20.0, -25.0)]), (frozenset(), [])):
+        ax = new_figure().subplots()
+        draw_scene(ax, entry_crossing(entry_ids=entry_ids))
+        lines = [ln for ln in ax.get_lines() if ln.get_label() == "entry lane (road users enter)"]
+        assert [tuple(np.ravel(ln.get_xydata())) for ln in lines] == marked
