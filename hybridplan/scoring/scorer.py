@@ -147,7 +147,7 @@ class SceneContext:
     previous_plan: tuple[np.ndarray, SimulatedStates] | None = None
     """EC's last previous plan (8, 3) and its simulation (the planner's ranking and its re-check pass the same)."""
     entering_tracks: AgentTracks | None = None
-    """Rank mode: the forecasts of the cars that may enter at the entry lanes, built on first use."""
+    """Rank mode: the forecasts of the cars that may enter at the entry lanes (`scoring/entering.py`)."""
 
 
 @dataclass
@@ -222,7 +222,7 @@ class EPDMScorer:
         start = sim_start_at(scene.ego, -1)
         start_s = float(route.project(np.asarray(start.xy_m)[None])[0])
         # 2. agents: the IDM leaders of the reference proposals, and what NC and TTC judge against
-        likely, tracks = self._agent_tracks(scene, geom, route, start, start_s, forecast)
+        likely, tracks, entering = self._agent_tracks(scene, geom, route, start, start_s, forecast)
         # 3. traffic lights: their areas, the red steps, and the stops PDM-Closed knows at t0
         lights = light_areas(scene, geom, route, cfg.lights)
         stops = red_light_stops(lights, red_known_at_t0(scene, lights, route, cfg.lights),
@@ -238,7 +238,9 @@ class EPDMScorer:
             lights=lights, red_steps=red_steps(scene, lights, route, cfg.lights, self.mode), start=start,
             ego_length_m=scene.ego.length_m, ego_width_m=scene.ego.width_m,
             rear_axle_offset_m=cfg.sim.vehicle.rear_axle_to_center_per_length * scene.ego.length_m,
-            history_xy_m=hist_xy, history_heading_rad=hist_h, proposals=proposals)
+            history_xy_m=hist_xy, history_heading_rad=hist_h, proposals=proposals,
+            entering_tracks=None if entering is None else stopped_at_ego(entering, scene.ego.length_m,
+                                                                         scene.ego.width_m))
 
     def _route(self, scene: Scene, geom: MapGeometry) -> Route:
         if self.mode == "eval":
@@ -250,20 +252,28 @@ class EPDMScorer:
         return route or straight_route(self.config.route.fallback_length_m)
 
     def _agent_tracks(self, scene: Scene, geom: MapGeometry, route: RouteGeometry, start: SimStart,
-                      start_s: float, forecast: AgentTracks | None) -> tuple[AgentTracks, AgentTracks]:
-        """(most likely future of each observed agent, the rows NC and TTC judge against)."""
+                      start_s: float, forecast: AgentTracks | None
+                      ) -> tuple[AgentTracks, AgentTracks, AgentTracks | None]:
+        """(most likely future of each observed agent, the rows NC and TTC judge against, and in rank mode
+        the forecasts of the cars that may enter the map, made in the same forecaster call)."""
         cfg = self.config
         n_steps, dt = N_STATES, cfg.sim.dt_s
         if self.mode == "eval":
             # no map: the reference proposals keep constant-velocity leaders (eval does not depend on the forecaster)
-            return self.forecaster.forecast(scene.agents, n_steps, dt), tracks_from_futures(*scene.recorded_agents())
+            return (self.forecaster.forecast(scene.agents, n_steps, dt), tracks_from_futures(*scene.recorded_agents()),
+                    None)
+        n = len(scene.agents)
+        agents = scene.agents.concat(entering_agents(scene.map, cfg.entering)) if scene.map.entry_lane_ids \
+            else scene.agents
         if geom.lanes:
-            rule = self.forecaster.forecast(scene.agents, n_steps, dt, map_data=scene.map, lane_index=geom.lane_index)
+            both = self.forecaster.forecast(agents, n_steps, dt, map_data=scene.map, lane_index=geom.lane_index)
         else:
-            rule = self.forecaster.forecast(scene.agents, n_steps, dt)
-        futures = rule if forecast is None else merge_forecast(rule, forecast, len(scene.agents))
+            both = self.forecaster.forecast(agents, n_steps, dt)
+        rule = both if len(agents) == n else both.subset(np.arange(n))
+        entering = both.subset(np.arange(n, len(agents)))
+        futures = rule if forecast is None else merge_forecast(rule, forecast, n)
         reach_m = max(start.speed_mps, scene.speed_limit_mps) * (n_steps - 1) * dt + scene.ego.length_m
-        return futures.most_likely(), judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt)
+        return futures.most_likely(), judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt), entering
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,
@@ -310,23 +320,12 @@ class EPDMScorer:
         entering_gaps = None
         if entering:
             entering_gaps = crossing_gaps_s(cand.states.xy_m, cand.states.heading_rad, ctx.ego_length_m,
-                                            ctx.ego_width_m, self._entering_tracks(scene, ctx), self.config.crossing,
-                                            cand.states.dt_s)
+                                            ctx.ego_width_m, ctx.entering_tracks, self.config.crossing, cand.states.dt_s)
         return ScoreTable(**metrics, epdms=epdms, valid=valid, progress_m=np.where(valid, cand.progress_m, 0.0),
                           ep_normaliser_m=normaliser, non_drivable=f.non_drivable, multiple_lanes=f.multiple_lanes,
                           oncoming=f.oncoming, in_intersection=f.in_intersection, states=cand.states,
                           collisions=cand.collisions, mode=self.mode, ec_available=with_ec, crossing_gap_s=gaps,
                           entering_gap_s=entering_gaps)
-
-    def _entering_tracks(self, scene: Scene, ctx: SceneContext) -> AgentTracks:
-        """The entry lanes' hypothetical cars (`scoring/entering.py`) forecast by this scorer's forecaster."""
-        if ctx.entering_tracks is None:
-            agents = entering_agents(scene.map, self.config.entering)
-            n_steps, dt = N_STATES, self.config.sim.dt_s
-            tracks = (self.forecaster.forecast(agents, n_steps, dt, map_data=scene.map, lane_index=ctx.geom.lane_index)
-                      if ctx.geom.lanes else self.forecaster.forecast(agents, n_steps, dt))
-            ctx.entering_tracks = stopped_at_ego(tracks.most_likely(), ctx.ego_length_m, ctx.ego_width_m)
-        return ctx.entering_tracks
 
     def score_human(self, scene: Scene) -> ScoreTable:
         """The recorded human future scored by the same pipeline (eval mode only)."""
