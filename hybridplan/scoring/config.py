@@ -226,8 +226,9 @@ class CrossingConfig(StrictModel):
 
 
 class EnteringConfig(StrictModel):
-    """Rank mode only: the hypothetical cars entering the map's entry lanes (`scoring/entering.py`),
-    built where a caller asks for their post-encroachment time (`EPDMScorer.score(..., entering=True)`)."""
+    """Rank mode only: the hypothetical cars entering the map's live entry lanes (`scoring/entering.py`),
+    forecast with the observed agents when a rank context is built on such a map; their post-encroachment
+    time is computed where a caller asks for it (`EPDMScorer.score(..., entering=True)`)."""
 
     speed_mps: float = Field(8.8, gt=0)
     """Their speed along the lane: the 85th percentile of cars entering SinD's map (train, 0.5 s in)."""
