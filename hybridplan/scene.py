@@ -64,6 +64,10 @@ class LightState(IntEnum):
     UNKNOWN = 3
 
 
+STOP_STATES = (LightState.RED, LightState.YELLOW)
+"""Light states under which a road user is expected to stop at the stop line."""
+
+
 class SceneValidationError(ValueError):
     """A scene field has a wrong shape, a non-finite value or a non-positive size."""
 

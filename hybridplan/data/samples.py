@@ -20,7 +20,7 @@ from hybridplan.lanegraph import (build_route, command_from_route, lane_start_he
                                   trace_lanes)
 from hybridplan.scene import (AGENT_FUTURE_STEPS, DT_S, HISTORY_TIMES_S, AgentFutures, Agents, AgentType, EgoState,
                               Frame, GroundTruth, Lane, LightState, MapData, Route, Scene, SceneValidationError,
-                              TrafficLight, wrap_angle)
+                              STOP_STATES, TrafficLight, wrap_angle)
 
 HISTORY_STEPS = 15
 """t0 - 1.5 s."""
@@ -29,7 +29,6 @@ FUTURE_STEPS = 40
 PREVIOUS_STEPS = 5
 """The sample 0.5 s earlier (for EC)."""
 _HISTORY_OFFSETS = np.round(HISTORY_TIMES_S / DT_S).astype(np.int64)
-_STOP_STATES = (int(LightState.RED), int(LightState.YELLOW))
 _ENTRY_HEADING_RAD = 0.8
 """A road user entering on a lane heads along it (`lanegraph.lane_start_heading`) within this."""
 
@@ -145,7 +144,7 @@ def red_or_yellow_ahead(scene: Scene) -> bool:
     route_ids = set(truth.route.lane_ids)
     states = scene.light_states_at(np.arange(AGENT_FUTURE_STEPS))
     rows = [row for row, light in enumerate(scene.map.traffic_lights)
-            if light.lane_id in route_ids and np.isin(states[row], _STOP_STATES).any()]
+            if light.lane_id in route_ids and np.isin(states[row], STOP_STATES).any()]
     if not rows:
         return False
     route = shapely.LineString(truth.route.centerline_xy_m)

@@ -24,7 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from hybridplan.lanegraph import lane_start_heading
-from hybridplan.scene import Agents, AgentType, LightState, MapData
+from hybridplan.scene import STOP_STATES, Agents, AgentType, MapData
 from hybridplan.scoring.agents import AgentTracks
 from hybridplan.scoring.config import EnteringConfig
 
@@ -36,7 +36,7 @@ def entry_lanes(map_data: MapData, skip_red: bool = True) -> list[int]:
     """Indices in `map_data.lanes` of the lanes where road users were seen entering the map before t0
     (`MapData.entry_lane_ids`), less those whose own light or a successor's is red or yellow at t0
     when `skip_red`."""
-    stopped = {tl.lane_id for tl in map_data.traffic_lights if tl.state in (LightState.RED, LightState.YELLOW)}
+    stopped = {tl.lane_id for tl in map_data.traffic_lights if tl.state in STOP_STATES}
     out = []
     for k, lane in enumerate(map_data.lanes):
         if lane.id not in map_data.entry_lane_ids:
@@ -60,7 +60,6 @@ def entering_agents(map_data: MapData, cfg: EnteringConfig) -> Agents:
     return Agents(id=ENTERING_ID_BASE - np.arange(n), type=np.full(n, int(AgentType.CAR)), xy_m=start,
                   heading_rad=heading, length_m=np.full(n, cfg.length_m), width_m=np.full(n, cfg.width_m),
                   velocity_mps=cfg.speed_mps * np.column_stack([np.cos(heading), np.sin(heading)]))
-
 
 
 def stopped_at_ego(tracks: AgentTracks, ego_length_m: float, ego_width_m: float) -> AgentTracks:
