@@ -21,7 +21,10 @@ plausibility:               # implausible plans rank last, whatever their scores
 scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route from the command)
   enabled: true
   config: configs/scoring.yaml
-  robust: false             # the rank-mode robust rule (several futures per agent); null = the scoring config's (val: docs/RESULTS.md)
+  robust:                   # the rank-mode robust rule, merged over the scoring config's robust block (null: that block, as PDM-Closed)
+    enabled: true
+    brake_lead: {enabled: false}     # no braking lead (val: docs/RESULTS.md)
+    accelerating: {enabled: true}    # a vehicle crossing or oncoming the route may accelerate (val: docs/RESULTS.md)
   robust_model_candidates: false   # the robust rule for the model's candidates only (val: no gain, docs/RESULTS.md)
 ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confidence * model score
   EP: 5.0

@@ -62,6 +62,13 @@ robust:                             # rank mode only: NC and TTC are the worst o
     max_lateral_offset_m: 2.5       # centre this close to the route centerline
     max_heading_diff_rad: 0.8       # heading this close to the route direction
     trigger: junction_or_queue      # only if its path enters a junction or runs into something standing; or always
+  accelerating:                     # and a vehicle crossing or oncoming the route accelerating (the planner's ranking has it on)
+    enabled: false
+    min_observed_mps2: -0.5         # vehicles not seen braking harder than this at t0
+    min_mps2: 0.5                   # the observed acceleration clipped to [min, max], kept for time_s along the lanes
+    max_mps2: 2.0
+    time_s: 4.0
+    min_heading_diff_rad: 0.8       # heading this far from the route direction at their projection (not following)
 crossing:                           # rank mode only: post-encroachment time against crossing agents (where the planner ranks by it)
   min_angle_rad: 0.5                # headings this far apart at the conflict: crossing or merging, not following
   min_agent_speed_mps: 0.5          # slower agents are left to NC

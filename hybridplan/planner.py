@@ -24,7 +24,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator
@@ -109,10 +109,13 @@ class PlausibilityStage(StrictModel):
 class ScorerStage(StrictModel):
     enabled: bool = True
     config: str = "configs/scoring.yaml"
-    robust: bool | None = False
+    robust: dict[str, Any] | None = Field(default_factory=lambda: {
+        "enabled": True, "brake_lead": {"enabled": False}, "accelerating": {"enabled": True}})
     """The rank-mode robust rule (several futures per agent, `docs/scoring.md`) for this planner's
-    ranking; null keeps the scoring config's `robust.enabled`. Off by the val choice (docs/RESULTS.md):
-    with the learned NC and TTC in the ranking, each agent's most likely future scored best."""
+    ranking: keys of the scoring config's `robust` block, merged over it (null: that block as it is,
+    which PDM-Closed keeps). Shipped (val, docs/RESULTS.md): no braking lead (with the learned NC and
+    TTC in the ranking, the lead's most likely future scored best) and the accelerating-crosser
+    hypothesis (a vehicle crossing or oncoming the route may accelerate)."""
     robust_model_candidates: bool = False
     """NC and TTC of the model's candidates judged by the robust rule (a second rank-mode scorer with
     `robust.enabled`), the other candidates' by `robust` above. PDM proposals keep their distance to the
@@ -288,7 +291,7 @@ class HybridPlanner:
                 self.model_error = f"{type(exc).__name__}: {exc}"
         from hybridplan.scoring import EPDMScorer, ScoringConfig
 
-        robust = None if config.scorer.robust is None else {"robust": {"enabled": config.scorer.robust}}
+        robust = None if config.scorer.robust is None else {"robust": config.scorer.robust}
         self.scorer = EPDMScorer(load_config(ScoringConfig, resolve_path(config.scorer.config), robust), mode="rank")
         self._ranks_crossing = config.ranking.crossing.weight > 0
         self._ranks_entering = config.ranking.entering.weight > 0

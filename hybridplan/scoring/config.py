@@ -204,6 +204,29 @@ class BrakeLeadConfig(StrictModel):
     within the horizon: where keeping its speed is least likely (issue #12's queues)."""
 
 
+class AcceleratingConfig(StrictModel):
+    """The accelerating-crosser hypothesis of rank mode: a vehicle crossing or oncoming the ego's route
+    may accelerate (a queue leaving a junction at green), so it reaches the conflict sooner than its
+    most likely future says. Never for a vehicle along the route: for a lead the faster future is the
+    safer one."""
+
+    enabled: bool = False
+    min_observed_mps2: float = -0.5
+    """Only vehicles whose observed acceleration at t0 is at least this (not seen braking harder)."""
+    min_mps2: float = Field(0.5, ge=0)
+    max_mps2: float = Field(2.0, gt=0)
+    """Their observed acceleration, clipped to [min_mps2, max_mps2], is kept for `time_s` along their lanes."""
+    time_s: float = Field(4.0, gt=0)
+    min_heading_diff_rad: float = Field(0.8, ge=0, le=3.141592653589793)
+    """Only vehicles heading at least this far from the route's direction at their projection."""
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self):
+        if self.min_mps2 > self.max_mps2:
+            raise ValueError(f"min_mps2 ({self.min_mps2}) must not exceed max_mps2 ({self.max_mps2})")
+        return self
+
+
 class RobustConfig(StrictModel):
     """Rank-mode NC and TTC over several futures per agent (docs/scoring.md, "Robust rank-mode safety"):
     a candidate is judged against every kept hypothesis, and its NC and TTC are the worst over them."""
@@ -213,6 +236,7 @@ class RobustConfig(StrictModel):
     min_probability: float = Field(0.1, ge=0, le=1)
     """Forecast rows at least this likely are kept (and each agent's most likely row always)."""
     brake_lead: BrakeLeadConfig = Field(default_factory=BrakeLeadConfig)
+    accelerating: AcceleratingConfig = Field(default_factory=AcceleratingConfig)
 
 
 class CrossingConfig(StrictModel):

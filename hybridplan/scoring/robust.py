@@ -4,7 +4,10 @@ Where the forecast is uncertain a candidate is judged against more than one futu
 - the forecast's modes: every row at least `min_probability` likely, and each agent's most likely row;
 - a braking lead (`brake_lead`): a moving vehicle ahead on the ego's route (by default only one
   whose path enters a junction or runs into something standing: a queue), its most likely path
-  re-timed to decelerate at `decel_mps2` to a stop (never faster than that path).
+  re-timed to decelerate at `decel_mps2` to a stop (never faster than that path);
+- an accelerating crosser (`accelerating`): a vehicle crossing or oncoming the route, not seen braking
+  hard, forecast along its lanes keeping an acceleration (its observed one, clipped to a band): the
+  rule forecast keeps only braking, and for such a vehicle the faster future reaches the conflict first.
 
 Rule: a candidate's NC and TTC are the **worst over the kept hypotheses**, each agent's futures
 taken independently. NC and TTC are gates of a safety check: a plan that rear-ends the lead in a
@@ -22,10 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridplan.scene import AgentType, wrap_angle
+from hybridplan.scene import Agents, AgentType, wrap_angle
 from hybridplan.scoring.agents import AgentTracks
-from hybridplan.scoring.config import BrakeLeadConfig, RobustConfig
-from hybridplan.scoring.forecast import along_track
+from hybridplan.scoring.config import AcceleratingConfig, BrakeLeadConfig, RobustConfig
+from hybridplan.scoring.forecast import along_track, observed_accel_mps2
 from hybridplan.scoring.geometry import MapGeometry, RouteGeometry
 
 VEHICLES = np.array([int(t) for t in (AgentType.CAR, AgentType.TRUCK, AgentType.BUS, AgentType.MOTORCYCLE,
@@ -86,6 +89,22 @@ def braking_leads(likely: AgentTracks, geom: MapGeometry, route: RouteGeometry, 
     speed = np.concatenate([v0[:, None], np.diff(s_brake, axis=1) / dt_s], axis=1)
     return AgentTracks(lead.type, lead.length_m, lead.width_m, xy, heading, speed, lead.valid, lead.agent_index,
                        np.zeros(len(lead)))
+
+
+def accelerating_crossers(agents: Agents, route: RouteGeometry, reach_m: float, cfg: AcceleratingConfig
+                          ) -> np.ndarray:
+    """Rows of `agents` that get the accelerating-crosser hypothesis: vehicles whose observed acceleration
+    at t0 is at least `min_observed_mps2` (not braking harder), within `reach_m` of the ego, heading at
+    least `min_heading_diff_rad` away from the route's direction at their projection (oncoming or crossing)."""
+    if not len(agents):
+        return np.zeros(0, dtype=np.int64)
+    xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(-1, 2)
+    rows = np.flatnonzero(np.isin(agents.type, VEHICLES) & (observed_accel_mps2(agents) >= cfg.min_observed_mps2)
+                          & (np.linalg.norm(xy, axis=1) <= reach_m))
+    if len(rows):
+        _, _, tangent = route.locate(xy[rows])
+        rows = rows[np.abs(wrap_angle(np.asarray(agents.heading_rad)[rows] - tangent)) >= cfg.min_heading_diff_rad]
+    return rows
 
 
 def entering_junction(likely: AgentTracks, rows: np.ndarray, geom: MapGeometry) -> np.ndarray:

@@ -29,11 +29,11 @@ from hybridplan.scoring.comfort import comfort_series_batch, history_poses, two_
 from hybridplan.scoring.config import ScoringConfig, load_scoring_config
 from hybridplan.scoring.encroachment import crossing_gaps_s
 from hybridplan.scoring.entering import entering_agents, stopped_at_ego
-from hybridplan.scoring.forecast import Forecaster, make_forecaster, merge_forecast
+from hybridplan.scoring.forecast import Forecaster, LaneFollowingForecaster, make_forecaster, merge_forecast
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
 from hybridplan.scoring.proposals import ReferenceProposals, build_proposals, red_light_stops
-from hybridplan.scoring.robust import judged_tracks
+from hybridplan.scoring.robust import accelerating_crossers, judged_tracks
 from hybridplan.sim.simulate import N_STATES, SimStart, SimulatedStates, sim_start_at, simulate_plans
 
 Mode = Literal["eval", "rank"]
@@ -186,6 +186,10 @@ class EPDMScorer:
         self.config = load_scoring_config(config) if not isinstance(config, ScoringConfig) else config
         self.mode = mode
         self.forecaster = forecaster or make_forecaster(self.config.forecast)
+        acc = self.config.robust.accelerating
+        self._accelerating = LaneFollowingForecaster.from_config(self.config.forecast.model_copy(update={
+            "accel_gain": 1.0, "accel_time_s": acc.time_s, "accel_limits_mps2": (acc.min_mps2, acc.max_mps2)})) \
+            if self.config.robust.enabled and acc.enabled else None
         self.checker = collision_checker or FclCollisionChecker(self.config.collision, self.config.ttc,
                                                                 self.config.sim.dt_s)
         self._contexts: IdentityCache[SceneContext] = IdentityCache(cache_size)
@@ -273,7 +277,16 @@ class EPDMScorer:
         entering = both.subset(np.arange(n, len(agents)))
         futures = rule if forecast is None else merge_forecast(rule, forecast, n)
         reach_m = max(start.speed_mps, scene.speed_limit_mps) * (n_steps - 1) * dt + scene.ego.length_m
-        return futures.most_likely(), judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt), entering
+        judged = judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt)
+        if self._accelerating is not None:
+            rows = accelerating_crossers(scene.agents, route, reach_m, cfg.robust.accelerating)
+            if len(rows):
+                mask = np.zeros(n, dtype=bool)
+                mask[rows] = True
+                fast = self._accelerating.forecast(scene.agents.subset(mask), n_steps, dt, map_data=scene.map,
+                                                   lane_index=geom.lane_index if geom.lanes else None)
+                judged = judged.concat(replace(fast, agent_index=rows, probability=np.zeros(len(rows))))
+        return futures.most_likely(), judged, entering
 
     # ------------------------------------------------------------------ scoring
     def score(self, scene: Scene, trajectories: np.ndarray, previous: np.ndarray | None = None,

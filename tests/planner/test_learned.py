@@ -75,13 +75,18 @@ def test_learned_scores_off_leave_the_rule_ranking():
                                planner.ranking_score(result.sub_scores, result.model_scores)[result.plausible])
 
 
-def test_scorer_robust_switch_overrides_the_scoring_config_only_when_set():
+def test_scorer_robust_block_is_merged_over_the_scoring_configs():
     def robust(*over):
-        return HybridPlanner.from_config(overrides=["model.enabled=false", *over]).scorer.config.robust.enabled
+        return HybridPlanner.from_config(overrides=["model.enabled=false", *over]).scorer.config.robust
 
-    assert robust() is False                          # shipped: one future per agent
-    assert robust("scorer.robust=true") is True
-    assert robust("scorer.robust=null") is True       # configs/scoring.yaml's own setting
+    shipped = robust()
+    assert shipped.enabled and not shipped.brake_lead.enabled and shipped.accelerating.enabled
+    assert robust("scorer.robust.enabled=false").enabled is False
+    own = robust("scorer.robust=null")                # configs/scoring.yaml's block as it is (PDM-Closed's)
+    assert own.enabled and own.brake_lead.enabled and not own.accelerating.enabled
+    assert robust("scorer.robust={}") == own
+    with pytest.raises(ConfigError, match="robust.brake_leed"):
+        robust("scorer.robust.brake_leed.enabled=true")
 
 
 def test_robust_rule_for_the_model_candidates_only():
