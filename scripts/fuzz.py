@@ -4,7 +4,7 @@
 
 Each scene is a real (CommonRoad) or synthetic scene with one to three perturbations: maps shifted
 sideways or rotated, lanes reversed, empty or degenerate maps, huge or zero speeds, odd boxes,
-crowds, entry lanes (cars that may enter), noisy headings, NaN/inf fields, previous plans of every
+crowds, accelerating agent histories, entry lanes (cars that may enter), noisy headings, NaN/inf fields, previous plans of every
 kind. A scene the `Scene` types reject (`SceneValidationError`) counts as rejected, not planned.
 Counted: crashes (any other exception), plans of a wrong shape or with NaN, and implausible plans
 without a flag: the output ends more than 1 m behind the start along the t0 heading, turns more
@@ -107,6 +107,22 @@ def crowd(scene, rng):
     return replace(scene, agents=scene.agents.concat(extra))
 
 
+def accelerating_history(scene, rng):
+    """Every agent's history redrawn along its heading with a random acceleration (−8..8 m/s²), so the
+    rank scorer's accelerating-crosser rows get every kind of input."""
+    a = scene.agents
+    n = len(a)
+    if not n:
+        return scene
+    t = np.array([-1.5, -1.0, -0.5, 0.0])
+    d = np.stack([np.cos(a.heading_rad), np.sin(a.heading_rad)], axis=-1)
+    v0 = np.linalg.norm(a.velocity_mps, axis=1)
+    s = v0[:, None] * t[None] + 0.5 * rng.uniform(-8.0, 8.0, n)[:, None] * t[None] ** 2
+    agents = replace(a, history_xy_m=a.xy_m[:, None] + s[..., None] * d[:, None],
+                     history_heading_rad=np.repeat(a.heading_rad[:, None], 4, axis=1), history_valid=np.ones((n, 4), bool))
+    return replace(scene, agents=agents)
+
+
 def entry_lanes(scene, rng):
     """Random lanes marked as entries where road users were seen entering (the rank scorer puts cars there)."""
     ids = [lane.id for lane in scene.map.lanes if rng.random() < 0.5]
@@ -139,7 +155,7 @@ def non_finite(scene, rng):
 
 
 PERTURBATIONS = {f.__name__: f for f in (shift_map, rotate_map, reverse_lanes, empty_map, degenerate_lanes, huge_speed,
-                                         odd_boxes, crowd, entry_lanes, noisy_heading, non_finite)}
+                                         odd_boxes, crowd, accelerating_history, entry_lanes, noisy_heading, non_finite)}
 
 
 def previous_plan(rng, plan: np.ndarray | None):
