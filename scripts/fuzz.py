@@ -4,8 +4,9 @@
 
 Each scene is a real (CommonRoad) or synthetic scene with one to three perturbations: maps shifted
 sideways or rotated, lanes reversed, empty or degenerate maps, huge or zero speeds, odd boxes,
-crowds, accelerating agent histories, entry lanes (cars that may enter), noisy headings, NaN/inf fields, previous plans of every
-kind. A scene the `Scene` types reject (`SceneValidationError`) counts as rejected, not planned.
+crowds, accelerating agent histories, entry lanes (cars that may enter), noisy headings, NaN/inf
+fields, previous plans of every kind. A scene the `Scene` types reject (`SceneValidationError`)
+counts as rejected, not planned.
 Counted: crashes (any other exception), plans of a wrong shape or with NaN, and implausible plans
 without a flag: the output ends more than 1 m behind the start along the t0 heading, turns more
 than 90 deg between poses 0.5 s apart, or moves backwards against its own heading, with neither
@@ -31,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from hybridplan import HybridPlanner  # noqa: E402
 from hybridplan.config import default_data_dir  # noqa: E402
 from hybridplan.data import synthetic  # noqa: E402
-from hybridplan.scene import Command, Lane, Scene, SceneValidationError  # noqa: E402
+from hybridplan.scene import HISTORY_TIMES_S, Command, Lane, Scene, SceneValidationError  # noqa: E402
 
 SEED = 20261216
 
@@ -114,12 +115,13 @@ def accelerating_history(scene, rng):
     n = len(a)
     if not n:
         return scene
-    t = np.array([-1.5, -1.0, -0.5, 0.0])
+    t = HISTORY_TIMES_S
     d = np.stack([np.cos(a.heading_rad), np.sin(a.heading_rad)], axis=-1)
     v0 = np.linalg.norm(a.velocity_mps, axis=1)
     s = v0[:, None] * t[None] + 0.5 * rng.uniform(-8.0, 8.0, n)[:, None] * t[None] ** 2
     agents = replace(a, history_xy_m=a.xy_m[:, None] + s[..., None] * d[:, None],
-                     history_heading_rad=np.repeat(a.heading_rad[:, None], 4, axis=1), history_valid=np.ones((n, 4), bool))
+                     history_heading_rad=np.repeat(a.heading_rad[:, None], len(t), axis=1),
+                     history_valid=np.ones((n, len(t)), bool))
     return replace(scene, agents=agents)
 
 
@@ -155,7 +157,8 @@ def non_finite(scene, rng):
 
 
 PERTURBATIONS = {f.__name__: f for f in (shift_map, rotate_map, reverse_lanes, empty_map, degenerate_lanes, huge_speed,
-                                         odd_boxes, crowd, accelerating_history, entry_lanes, noisy_heading, non_finite)}
+                                         odd_boxes, crowd, accelerating_history, entry_lanes, noisy_heading,
+                                         non_finite)}
 
 
 def previous_plan(rng, plan: np.ndarray | None):

@@ -215,7 +215,8 @@ class AcceleratingConfig(StrictModel):
     """Only vehicles whose observed acceleration at t0 is at least this (not seen braking harder)."""
     min_mps2: float = Field(0.5, ge=0)
     max_mps2: float = Field(2.0, gt=0)
-    """Their observed acceleration, clipped to [min_mps2, max_mps2], is kept for `time_s` along their lanes."""
+    """Their observed acceleration, clipped to [min_mps2, max_mps2], is kept for `time_s` along their lanes
+    (the lane-following rule with `forecast`'s lane matching, whatever `forecast.kind`)."""
     time_s: float = Field(4.0, gt=0)
     min_heading_diff_rad: float = Field(0.8, ge=0, le=3.141592653589793)
     """Only vehicles heading at least this far from the route's direction at their projection."""

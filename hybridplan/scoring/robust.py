@@ -23,6 +23,9 @@ is enumerated. Eval mode never comes here (recorded futures).
 
 from __future__ import annotations
 
+from dataclasses import replace
+from typing import Callable
+
 import numpy as np
 
 from hybridplan.scene import Agents, AgentType, wrap_angle
@@ -89,6 +92,18 @@ def braking_leads(likely: AgentTracks, geom: MapGeometry, route: RouteGeometry, 
     speed = np.concatenate([v0[:, None], np.diff(s_brake, axis=1) / dt_s], axis=1)
     return AgentTracks(lead.type, lead.length_m, lead.width_m, xy, heading, speed, lead.valid, lead.agent_index,
                        np.zeros(len(lead)))
+
+
+def accelerating_rows(agents: Agents, route: RouteGeometry, reach_m: float, cfg: AcceleratingConfig,
+                      forecast: Callable[[Agents], AgentTracks]) -> AgentTracks | None:
+    """The accelerating-crosser rows (probability 0, named by `agent_index`) of the `accelerating_crossers`
+    among `agents`, from `forecast` (the lane-following rule keeping their acceleration); None if none."""
+    rows = accelerating_crossers(agents, route, reach_m, cfg)
+    if not len(rows):
+        return None
+    mask = np.zeros(len(agents), dtype=bool)
+    mask[rows] = True
+    return replace(forecast(agents.subset(mask)), agent_index=rows, probability=np.zeros(len(rows)))
 
 
 def accelerating_crossers(agents: Agents, route: RouteGeometry, reach_m: float, cfg: AcceleratingConfig

@@ -33,7 +33,7 @@ from hybridplan.scoring.forecast import Forecaster, LaneFollowingForecaster, mak
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
 from hybridplan.scoring.proposals import ReferenceProposals, build_proposals, red_light_stops
-from hybridplan.scoring.robust import accelerating_crossers, judged_tracks
+from hybridplan.scoring.robust import accelerating_rows, judged_tracks
 from hybridplan.sim.simulate import N_STATES, SimStart, SimulatedStates, sim_start_at, simulate_plans
 
 Mode = Literal["eval", "rank"]
@@ -279,13 +279,10 @@ class EPDMScorer:
         reach_m = max(start.speed_mps, scene.speed_limit_mps) * (n_steps - 1) * dt + scene.ego.length_m
         judged = judged_tracks(futures, geom, route, start_s, reach_m, cfg.robust, dt)
         if self._accelerating is not None:
-            rows = accelerating_crossers(scene.agents, route, reach_m, cfg.robust.accelerating)
-            if len(rows):
-                mask = np.zeros(n, dtype=bool)
-                mask[rows] = True
-                fast = self._accelerating.forecast(scene.agents.subset(mask), n_steps, dt, map_data=scene.map,
-                                                   lane_index=geom.lane_index if geom.lanes else None)
-                judged = judged.concat(replace(fast, agent_index=rows, probability=np.zeros(len(rows))))
+            lane_index = geom.lane_index if geom.lanes else None
+            fast = accelerating_rows(scene.agents, route, reach_m, cfg.robust.accelerating,
+                                     lambda a: self._accelerating.forecast(a, n_steps, dt, scene.map, lane_index))
+            judged = judged if fast is None else judged.concat(fast)
         return futures.most_likely(), judged, entering
 
     # ------------------------------------------------------------------ scoring
