@@ -30,7 +30,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from hybridplan import metrics
-from hybridplan.config import CONFIG_DIR, StrictModel, load_config, resolve_path
+from hybridplan.config import CONFIG_DIR, StrictModel, deep_merge, load_config, resolve_path
 from hybridplan.scene import AGENT_FUTURE_STEPS, DT_S, FUTURE_TIMES_S, Scene, wrap_angle
 from hybridplan.scoring.forecast import along_track
 from hybridplan.sim.simulate import STEPS_PER_POSE, SimStart, SimulatedStates, sim_start_at
@@ -123,6 +123,25 @@ class ScorerStage(StrictModel):
     collisions that its rule half avoids are model modes driving into a lead that slows. Off: on val it
     changed EPDMS by +0.01 ± 0.08 for one more rank-mode context per plan (docs/RESULTS.md). The result's
     `sub_scores["EPDMS"]` stays the one-future score; the ranking reads the sub-scores."""
+
+    @field_validator("robust", mode="before")
+    @classmethod
+    def _robust_block(cls, value):
+        """A block of the scoring config's `robust` keys, checked against them here so a bad key is named
+        in the planner config; null passes."""
+        if value is None:
+            return None
+        if not isinstance(value, Mapping):
+            raise ValueError(f"expected a block of the scoring config's robust keys (e.g. {{enabled: false}}) or "
+                             f"null, got {value!r}")
+        from pydantic import ValidationError
+
+        from hybridplan.scoring.config import RobustConfig
+        try:
+            RobustConfig.model_validate(deep_merge(RobustConfig().model_dump(), value))
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()))
+        return dict(value)
 
 
 class CrossingPenalty(StrictModel):

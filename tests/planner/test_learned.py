@@ -85,8 +85,12 @@ def test_scorer_robust_block_is_merged_over_the_scoring_configs():
     own = robust("scorer.robust=null")                # configs/scoring.yaml's block as it is (PDM-Closed's)
     assert own.enabled and own.brake_lead.enabled and not own.accelerating.enabled
     assert robust("scorer.robust={}") == own
-    with pytest.raises(ConfigError, match="robust.brake_leed"):
+    with pytest.raises(ConfigError, match=r"planner.yaml: scorer\.robust: .*brake_leed: Extra inputs"):
         robust("scorer.robust.brake_leed.enabled=true")
+    with pytest.raises(ConfigError, match=r"scorer\.robust: .*accelerating\.max_mps2"):
+        robust("scorer.robust.accelerating.max_mps2=-1")
+    with pytest.raises(ConfigError, match=r"scorer\.robust: .*robust keys .* got False"):
+        robust("scorer.robust=false")                 # the block, not a bool
 
 
 def test_robust_rule_for_the_model_candidates_only():
