@@ -152,6 +152,15 @@ class LaneFollowingForecaster:
         return cls(cfg.min_speed_mps, cfg.max_heading_diff_rad, cfg.offset_decay_time_s, cfg.accel_gain,
                    cfg.accel_time_s, tuple(cfg.accel_limits_mps2))
 
+    def with_acceleration(self, accel_time_s: float, accel_limits_mps2: tuple[float, float]
+                          ) -> "LaneFollowingForecaster":
+        """The same lane matching with the observed acceleration (gain 1) clipped to `accel_limits_mps2`
+        and kept for `accel_time_s`; it shares this forecaster's lane indices and tables."""
+        out = LaneFollowingForecaster(self.min_speed_mps, self.max_heading_diff_rad, self.offset_decay_time_s, 1.0,
+                                      accel_time_s, accel_limits_mps2)
+        out._indices, out._tables = self._indices, self._tables
+        return out
+
     def _settings(self) -> tuple:
         return (self.min_speed_mps, self.max_heading_diff_rad, self.offset_decay_time_s, self.accel_gain,
                 self.accel_time_s, self.accel_limits_mps2)

@@ -187,8 +187,9 @@ class EPDMScorer:
         self.mode = mode
         self.forecaster = forecaster or make_forecaster(self.config.forecast)
         acc = self.config.robust.accelerating
-        self._accelerating = LaneFollowingForecaster.from_config(self.config.forecast.model_copy(update={
-            "accel_gain": 1.0, "accel_time_s": acc.time_s, "accel_limits_mps2": (acc.min_mps2, acc.max_mps2)})) \
+        lanes = self.forecaster if isinstance(self.forecaster, LaneFollowingForecaster) \
+            else LaneFollowingForecaster.from_config(self.config.forecast)
+        self._accelerating = lanes.with_acceleration(acc.time_s, (acc.min_mps2, acc.max_mps2)) \
             if self.config.robust.enabled and acc.enabled else None
         self.checker = collision_checker or FclCollisionChecker(self.config.collision, self.config.ttc,
                                                                 self.config.sim.dt_s)

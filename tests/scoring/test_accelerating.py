@@ -102,3 +102,16 @@ def test_bad_bounds_are_rejected_with_the_keys_named():
     from hybridplan.config import ConfigError
     with pytest.raises(ConfigError, match="robust.accelerating.*min_mps2"):
         load_scoring_config(overrides=["robust.accelerating.min_mps2=3.0"])
+
+
+def test_the_hypothesis_forecaster_shares_the_rule_forecasters_lanes_and_forecasts_as_a_fresh_one():
+    from hybridplan.scoring.forecast import LaneFollowingForecaster
+
+    _, obs = crossing()
+    rule = LaneFollowingForecaster()
+    fast = rule.with_acceleration(4.0, (0.5, 2.0))
+    fresh = LaneFollowingForecaster(accel_gain=1.0, accel_time_s=4.0, accel_limits_mps2=(0.5, 2.0))
+    a, b = fast.forecast(obs.agents, map_data=obs.map), fresh.forecast(obs.agents, map_data=obs.map)
+    np.testing.assert_array_equal(a.xy_m, b.xy_m)
+    assert fast == fresh and fast != rule
+    assert len(rule._indices) == 1                   # the index the hypothesis built serves the rule forecaster too
