@@ -299,7 +299,7 @@ class EPDMScorer:
         cars that may enter the map (`ScoreTable.entering_gap_s`).
         """
         if (crossing or entering) and self.mode != "rank":
-            raise ValueError("crossing gaps are a rank-mode input (mode='rank'), not an evaluation metric")
+            raise ValueError("crossing and entering gaps are a rank-mode input (mode='rank'), not an evaluation metric")
         plans = np.asarray(trajectories, dtype=np.float64)
         if plans.ndim == 2:
             plans = plans[None]
