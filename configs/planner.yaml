@@ -25,6 +25,7 @@ scorer:                     # EPDMS ranking in rank mode (t0 forecasts, route fr
     enabled: true
     brake_lead: {enabled: false}     # no braking lead (val: docs/RESULTS.md)
     accelerating: {enabled: true}    # a vehicle crossing or oncoming the route may accelerate (val: docs/RESULTS.md)
+    follower: {enabled: true}        # a vehicle standing right behind the ego may move off (val, train: docs/RESULTS.md)
   robust_model_candidates: false   # the robust rule for the model's candidates only (val: no gain, docs/RESULTS.md)
 ranking:                    # r = prod(gates) * sum(w_m m) / sum(w_m) + confidence * model score
   EP: 5.0

@@ -69,6 +69,15 @@ robust:                             # rank mode only: NC and TTC are the worst o
     max_mps2: 2.0
     time_s: 4.0
     min_heading_diff_rad: 0.8       # heading this far from the route direction at their projection (not following)
+  follower:                         # and a vehicle standing right behind the ego moving off (the planner's ranking has it on)
+    enabled: false
+    max_ego_speed_mps: 0.1          # while the ego stands at t0 (standing still then stays a plan that passes):
+    max_speed_mps: 0.1              # vehicles at most this fast at t0,
+    max_behind_m: 12.0              # centre at most this far behind the ego's centre along its heading,
+    max_lateral_m: 1.5              # this close to its line
+    max_heading_diff_rad: 0.5       # and heading this close to its heading
+    accel_mps2: 1.0                 # move off at this acceleration, straight along their heading,
+    start_s: 0.5                    # from this time after t0
 crossing:                           # rank mode only: post-encroachment time against crossing agents (where the planner ranks by it)
   min_angle_rad: 0.5                # headings this far apart at the conflict: crossing or merging, not following
   min_agent_speed_mps: 0.5          # slower agents are left to NC

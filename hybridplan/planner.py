@@ -110,12 +110,14 @@ class ScorerStage(StrictModel):
     enabled: bool = True
     config: str = "configs/scoring.yaml"
     robust: dict[str, Any] | None = Field(default_factory=lambda: {
-        "enabled": True, "brake_lead": {"enabled": False}, "accelerating": {"enabled": True}})
+        "enabled": True, "brake_lead": {"enabled": False}, "accelerating": {"enabled": True},
+        "follower": {"enabled": True}})
     """The rank-mode robust rule (several futures per agent, `docs/scoring.md`) for this planner's
     ranking: keys of the scoring config's `robust` block, merged over it (null: that block as it is,
     which PDM-Closed keeps). Shipped (val, docs/RESULTS.md): no braking lead (with the learned NC and
-    TTC in the ranking, the lead's most likely future scored best) and the accelerating-crosser
-    hypothesis (a vehicle crossing or oncoming the route may accelerate)."""
+    TTC in the ranking, the lead's most likely future scored best), the accelerating-crosser
+    hypothesis (a vehicle crossing or oncoming the route may accelerate) and the standing follower (a
+    vehicle standing right behind the ego may move off)."""
     robust_model_candidates: bool = False
     """NC and TTC of the model's candidates judged by the robust rule (a second rank-mode scorer with
     `robust.enabled`), the other candidates' by `robust` above. PDM proposals keep their distance to the

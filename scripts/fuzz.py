@@ -125,6 +125,17 @@ def accelerating_history(scene, rng):
     return replace(scene, agents=agents)
 
 
+def standing_followers(scene, rng):
+    """One to three vehicles standing behind the ego near its line, some overlapping it, some odd-sized
+    (the rank scorer's standing-follower rows)."""
+    from hybridplan.scene import Agents
+    n = int(rng.integers(1, 4))
+    xy = np.column_stack([rng.uniform(-14.0, 0.5, n), rng.normal(0.0, 1.0, n)])
+    extra = Agents(np.arange(20_000, 20_000 + n), rng.choice([0, 1, 2, 3, 5], n), xy, rng.normal(0.0, 0.3, n),
+                   rng.choice([0.01, 4.5, 30.0], n), rng.choice([0.01, 1.8, 5.0], n), rng.normal(0.0, 0.03, (n, 2)))
+    return replace(scene, agents=scene.agents.concat(extra))
+
+
 def entry_lanes(scene, rng):
     """Random lanes marked as entries where road users were seen entering (the rank scorer puts cars there)."""
     ids = [lane.id for lane in scene.map.lanes if rng.random() < 0.5]
@@ -157,8 +168,8 @@ def non_finite(scene, rng):
 
 
 PERTURBATIONS = {f.__name__: f for f in (shift_map, rotate_map, reverse_lanes, empty_map, degenerate_lanes, huge_speed,
-                                         odd_boxes, crowd, accelerating_history, entry_lanes, noisy_heading,
-                                         non_finite)}
+                                         odd_boxes, crowd, accelerating_history, standing_followers, entry_lanes,
+                                         noisy_heading, non_finite)}
 
 
 def previous_plan(rng, plan: np.ndarray | None):

@@ -228,6 +228,31 @@ class AcceleratingConfig(StrictModel):
         return self
 
 
+class FollowerConfig(StrictModel):
+    """The standing-follower hypothesis of rank mode: a vehicle standing right behind the ego in its lane
+    may move off when the queue does, without regard for the ego. It stood when first seen, so if it
+    then runs into an ego that creeps ahead of it, NAVSIM calls that a stopped-track collision, the
+    ego's fault; an ego that stands still (a stopped-ego collision) or moves off does not get it."""
+
+    enabled: bool = False
+    max_ego_speed_mps: float = Field(0.1, ge=0)
+    """Only while the ego stands at t0 (at most this fast): then standing still stays a plan that passes
+    (a moving ego, braked, still creeps for seconds in the tracked run and would fail it with every plan)."""
+    max_speed_mps: float = Field(0.1, ge=0)
+    """Only vehicles at most this fast at t0 (the hit is the ego's fault only where it is at most the
+    collision rule's `stopped_agent_speed_mps`)."""
+    max_behind_m: float = Field(12.0, gt=0)
+    """Centre behind the ego's centre by at most this along the ego's heading, ..."""
+    max_lateral_m: float = Field(1.5, ge=0)
+    """... at most this far beside its line, ..."""
+    max_heading_diff_rad: float = Field(0.5, ge=0, le=3.141592653589793)
+    """... and heading within this of the ego's heading."""
+    accel_mps2: float = Field(1.0, gt=0)
+    """It moves off at this acceleration, straight along its heading, ..."""
+    start_s: float = Field(0.5, ge=0)
+    """... from this time after t0 (standing until then)."""
+
+
 class RobustConfig(StrictModel):
     """Rank-mode NC and TTC over several futures per agent (docs/scoring.md, "Robust rank-mode safety"):
     a candidate is judged against every kept hypothesis, and its NC and TTC are the worst over them."""
@@ -238,6 +263,7 @@ class RobustConfig(StrictModel):
     """Forecast rows at least this likely are kept (and each agent's most likely row always)."""
     brake_lead: BrakeLeadConfig = Field(default_factory=BrakeLeadConfig)
     accelerating: AcceleratingConfig = Field(default_factory=AcceleratingConfig)
+    follower: FollowerConfig = Field(default_factory=FollowerConfig)
 
 
 class CrossingConfig(StrictModel):

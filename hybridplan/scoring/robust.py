@@ -8,6 +8,9 @@ Where the forecast is uncertain a candidate is judged against more than one futu
 - an accelerating crosser (`accelerating`): a vehicle crossing or oncoming the route, not seen braking
   hard, forecast along its lanes keeping an acceleration (its observed one, clipped to a band): the
   rule forecast keeps only braking, and for such a vehicle the faster future reaches the conflict first.
+- a standing follower (`follower`): a vehicle standing right behind a standing ego in its lane,
+  moving off soon after t0 without regard for the ego (it stood when first seen, so an ego creeping
+  ahead of it is at fault when it arrives; an ego standing still or moving off is not).
 
 Rule: a candidate's NC and TTC are the **worst over the kept hypotheses**, each agent's futures
 taken independently. NC and TTC are gates of a safety check: a plan that rear-ends the lead in a
@@ -30,7 +33,7 @@ import numpy as np
 
 from hybridplan.scene import Agents, AgentType, wrap_angle
 from hybridplan.scoring.agents import AgentTracks
-from hybridplan.scoring.config import AcceleratingConfig, BrakeLeadConfig, RobustConfig
+from hybridplan.scoring.config import AcceleratingConfig, BrakeLeadConfig, FollowerConfig, RobustConfig
 from hybridplan.scoring.forecast import along_track, observed_accel_mps2
 from hybridplan.scoring.geometry import MapGeometry, RouteGeometry
 
@@ -120,6 +123,42 @@ def accelerating_crossers(agents: Agents, route: RouteGeometry, reach_m: float, 
         _, _, tangent = route.locate(xy[rows])
         rows = rows[np.abs(wrap_angle(np.asarray(agents.heading_rad)[rows] - tangent)) >= cfg.min_heading_diff_rad]
     return rows
+
+
+def standing_followers(agents: Agents, ego_speed_mps: float, cfg: FollowerConfig) -> np.ndarray:
+    """Rows of `agents` (ego frame: the ego's centre at the origin, heading along x) that get the
+    standing-follower hypothesis where the ego stands (at most `max_ego_speed_mps`): vehicles at most
+    `max_speed_mps` fast, their centre behind the ego's by at most `max_behind_m`, within
+    `max_lateral_m` of its line and `max_heading_diff_rad` of its heading."""
+    if not len(agents) or ego_speed_mps > cfg.max_ego_speed_mps:
+        return np.zeros(0, dtype=np.int64)
+    xy = np.asarray(agents.xy_m, dtype=np.float64).reshape(-1, 2)
+    speed = np.linalg.norm(np.asarray(agents.velocity_mps, dtype=np.float64).reshape(-1, 2), axis=1)
+    heading = np.abs(wrap_angle(np.asarray(agents.heading_rad, dtype=np.float64).reshape(-1)))
+    return np.flatnonzero(np.isin(agents.type, VEHICLES) & (speed <= cfg.max_speed_mps) & (xy[:, 0] < 0.0)
+                          & (xy[:, 0] >= -cfg.max_behind_m) & (np.abs(xy[:, 1]) <= cfg.max_lateral_m)
+                          & (heading <= cfg.max_heading_diff_rad))
+
+
+def follower_rows(agents: Agents, ego_speed_mps: float, cfg: FollowerConfig, n_steps: int, dt_s: float
+                  ) -> AgentTracks | None:
+    """The standing-follower rows (probability 0, named by `agent_index`) of the `standing_followers`:
+    each stands until `start_s`, then moves off from its t0 box at `accel_mps2`, straight along its heading;
+    None if none."""
+    rows = standing_followers(agents, ego_speed_mps, cfg)
+    if not len(rows):
+        return None
+    t = np.maximum(np.arange(n_steps) * dt_s - cfg.start_s, 0.0)                        # time moving
+    heading = np.asarray(agents.heading_rad, dtype=np.float64)[rows]
+    travel = 0.5 * cfg.accel_mps2 * t ** 2                                              # (T,)
+    direction = np.column_stack([np.cos(heading), np.sin(heading)])                     # (R, 2)
+    xy = np.asarray(agents.xy_m, dtype=np.float64)[rows][:, None] + travel[None, :, None] * direction[:, None]
+    speed = np.broadcast_to(cfg.accel_mps2 * t, (len(rows), n_steps)).copy()
+    speed[:, 0] = np.linalg.norm(np.asarray(agents.velocity_mps, dtype=np.float64)[rows], axis=1)
+    return AgentTracks(np.asarray(agents.type)[rows], np.asarray(agents.length_m, dtype=np.float64)[rows],
+                       np.asarray(agents.width_m, dtype=np.float64)[rows], xy,
+                       np.repeat(heading[:, None], n_steps, axis=1), speed, np.ones((len(rows), n_steps), dtype=bool),
+                       rows, np.zeros(len(rows)))
 
 
 def entering_junction(likely: AgentTracks, rows: np.ndarray, geom: MapGeometry) -> np.ndarray:

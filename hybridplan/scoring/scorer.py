@@ -33,7 +33,7 @@ from hybridplan.scoring.forecast import Forecaster, LaneFollowingForecaster, mak
 from hybridplan.scoring.geometry import AreaFlags, MapGeometry, RouteGeometry, area_flags
 from hybridplan.scoring.lights import LightAreas, light_areas, red_known_at_t0, red_light_entries, red_steps
 from hybridplan.scoring.proposals import ReferenceProposals, build_proposals, red_light_stops
-from hybridplan.scoring.robust import accelerating_rows, judged_tracks
+from hybridplan.scoring.robust import accelerating_rows, follower_rows, judged_tracks
 from hybridplan.sim.simulate import N_STATES, SimStart, SimulatedStates, sim_start_at, simulate_plans
 
 Mode = Literal["eval", "rank"]
@@ -284,6 +284,9 @@ class EPDMScorer:
             fast = accelerating_rows(scene.agents, route, reach_m, cfg.robust.accelerating,
                                      lambda a: self._accelerating.forecast(a, n_steps, dt, scene.map, lane_index))
             judged = judged if fast is None else judged.concat(fast)
+        if cfg.robust.enabled and cfg.robust.follower.enabled:
+            behind = follower_rows(scene.agents, start.speed_mps, cfg.robust.follower, n_steps, dt)
+            judged = judged if behind is None else judged.concat(behind)
         return futures.most_likely(), judged, entering
 
     # ------------------------------------------------------------------ scoring

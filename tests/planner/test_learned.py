@@ -81,9 +81,10 @@ def test_scorer_robust_block_is_merged_over_the_scoring_configs():
 
     shipped = robust()
     assert shipped.enabled and not shipped.brake_lead.enabled and shipped.accelerating.enabled
+    assert shipped.follower.enabled
     assert robust("scorer.robust.enabled=false").enabled is False
     own = robust("scorer.robust=null")                # configs/scoring.yaml's block as it is (PDM-Closed's)
-    assert own.enabled and own.brake_lead.enabled and not own.accelerating.enabled
+    assert own.enabled and own.brake_lead.enabled and not own.accelerating.enabled and not own.follower.enabled
     assert robust("scorer.robust={}") == own
     with pytest.raises(ConfigError, match=r"planner.yaml: scorer\.robust: .*brake_leed: Extra inputs"):
         robust("scorer.robust.brake_leed.enabled=true")
