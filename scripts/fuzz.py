@@ -4,9 +4,9 @@
 
 Each scene is a real (CommonRoad) or synthetic scene with one to three perturbations: maps shifted
 sideways or rotated, lanes reversed, empty or degenerate maps, huge or zero speeds, odd boxes,
-crowds, accelerating agent histories, entry lanes (cars that may enter), noisy headings, NaN/inf
-fields, previous plans of every kind. A scene the `Scene` types reject (`SceneValidationError`)
-counts as rejected, not planned.
+crowds, accelerating agent histories, standing followers behind the ego, entry lanes (cars that
+may enter), noisy headings, NaN/inf fields, previous plans of every kind. A scene the `Scene` types
+reject (`SceneValidationError`) counts as rejected, not planned.
 Counted: crashes (any other exception), plans of a wrong shape or with NaN, and implausible plans
 without a flag: the output ends more than 1 m behind the start along the t0 heading, turns more
 than 90 deg between poses 0.5 s apart, or moves backwards against its own heading, with neither
